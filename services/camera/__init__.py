@@ -1,0 +1,1 @@
+"""Camera grabber: any OpenCV capture source to CameraFrame messages."""
