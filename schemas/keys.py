@@ -1,24 +1,24 @@
 """Every key expression on the bus. No other module writes a key string.
 
-    <prefix>/cam/<cam>/frame            CameraFrame (binary)      camera grabber
-    <prefix>/cam/<cam>/detections       Detections                detector
-    <prefix>/cam/<cam>/mask             CameraFrame (gray8/jpeg)  detector, low rate, for the console
-    <prefix>/cam/<cam>/command          DetectorCommand           console, CLI
-    <prefix>/robot/<id>/odom            Odometry                  bridge
-    <prefix>/robot/<id>/sonar           Sonar                     bridge
-    <prefix>/robot/<id>/cmd_vel         VelocityCommand           navigator
-    <prefix>/robot/<id>/estop           EStop                     console, alarm, CLI ("*" = all robots)
-    <prefix>/robot/<id>/pose            PoseEstimate              localizer
-    <prefix>/robot/<id>/particles       ParticleCloud             localizer, low rate
-    <prefix>/robot/<id>/nav             NavigatorState            navigator
-    <prefix>/target/<cam>               Target                    console, alarm, CLI, detector
-    <prefix>/map/<cam>/lookup           LookupRequest -> LookupReply (queryable)   mapping store
-    <prefix>/map/<cam>/sample           CorrespondenceSample      mapping store (each accepted sample)
-    <prefix>/map/<cam>/coverage         Coverage                  mapping store, low rate
-    <prefix>/event/<kind>               Event                     every service
-    <prefix>/health/<service>/<id>      Health                    every service
-    <prefix>/alive/<service>/<id>       liveliness token          every service
-    <prefix>/sim/truth/...              Truth*                    simulator; evaluation only
+<prefix>/cam/<cam>/frame            CameraFrame (binary)      camera grabber
+<prefix>/cam/<cam>/detections       Detections                detector
+<prefix>/cam/<cam>/mask             CameraFrame (gray8/jpeg)  detector, low rate, for the console
+<prefix>/cam/<cam>/command          DetectorCommand           console, CLI
+<prefix>/robot/<id>/odom            Odometry                  bridge
+<prefix>/robot/<id>/sonar           Sonar                     bridge
+<prefix>/robot/<id>/cmd_vel         VelocityCommand           navigator
+<prefix>/robot/<id>/estop           EStop                     console, alarm, CLI ("*" = all robots)
+<prefix>/robot/<id>/pose            PoseEstimate              localizer
+<prefix>/robot/<id>/particles       ParticleCloud             localizer, low rate
+<prefix>/robot/<id>/nav             NavigatorState            navigator
+<prefix>/target/<cam>               Target                    console, alarm, CLI, detector
+<prefix>/map/<cam>/lookup           LookupRequest -> LookupReply (queryable)   mapping store
+<prefix>/map/<cam>/sample           CorrespondenceSample      mapping store (each accepted sample)
+<prefix>/map/<cam>/coverage         Coverage                  mapping store, low rate
+<prefix>/event/<kind>               Event                     every service
+<prefix>/health/<service>/<id>      Health                    every service
+<prefix>/alive/<service>/<id>       liveliness token          every service
+<prefix>/sim/truth/...              Truth*                    simulator; evaluation only
 """
 
 from __future__ import annotations

@@ -115,7 +115,9 @@ class RobotSighting(BaseModel):
     robot_id: Id | None = None
     contact: Pixel
     confidence: float = Field(ge=0, le=1)
-    confident: bool = Field(description="confidence passed the detector's gate; the mapping store uses only these")
+    confident: bool = Field(
+        description="confidence passed the detector's gate; the mapping store uses only these"
+    )
 
 
 class Detections(Message):

@@ -1,0 +1,245 @@
+"""The `intercept` command line: one sub-command per job, each with `--help`."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import importlib
+import json
+import sys
+import time
+import uuid
+from pathlib import Path
+
+#: `intercept bench <part>` and `intercept eval <part>`: the module whose `main(argv) -> int` runs it.
+BENCHES = {
+    "bus": "services.runtime.bench",
+    "sim": "sim.bench",
+    "bridge": "services.bridge.bench",
+    "detector": "services.detector.bench",
+    "localizer": "services.localizer.bench",
+    "mapstore": "services.mapstore.bench",
+    "recorder": "services.recorder.bench",
+}
+EVALS = {
+    "localizer": "services.localizer.evaluate",
+    "mapstore": "services.mapstore.evaluate",
+    "navigator": "services.navigator.evaluate",
+    "mission": "sim.evaluation.mission",
+}
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="intercept",
+        description="Drive a robot to any pixel of an uncalibrated camera. See README.md.",
+    )
+    p.add_argument("--log-level", default="INFO", help="logging level (default INFO)")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    up = sub.add_parser("up", help="start a deployment manifest (default deploy/sim.yaml)")
+    up.add_argument("manifest", nargs="?", default="deploy/sim.yaml")
+
+    st = sub.add_parser("status", help="list live service instances and their health")
+    st.add_argument("--wait", type=float, default=2.5, help="seconds to collect health reports")
+    st.add_argument("--json", action="store_true", help="print one JSON object")
+
+    rt = sub.add_parser("router", help="run a zenoh router (config deploy/zenoh/router.json5)")
+    rt.add_argument("--config", type=Path, default=None, help="router JSON5 config")
+    rt.add_argument("--listen", action="append", help="listen endpoint (repeatable), e.g. tcp/127.0.0.1:7447")
+
+    sv = sub.add_parser("service", help="run one service instance")
+    sv.add_argument(
+        "name", help="camera, detector, localizer, mapstore, navigator, bridge, console, recorder"
+    )
+    sv.add_argument("--id", required=True, help="instance id (camera id, robot id, ...)")
+    sv.add_argument("--config", type=Path, default=None, help="settings YAML file")
+
+    sm = sub.add_parser("sim", help="run the simulator (robots over ARCOS/TCP, cameras over MJPEG/HTTP)")
+    sm.add_argument("args", nargs=argparse.REMAINDER, help="simulator options (see `intercept sim --help`)")
+
+    sc = sub.add_parser("schemas", help="message schemas")
+    sc_sub = sc.add_subparsers(dest="schemas_command", required=True)
+    ex = sc_sub.add_parser("export", help="write one JSON Schema per message into DIR")
+    ex.add_argument("dir", type=Path)
+
+    tg = sub.add_parser("target", help="send a target (a pixel of a camera's image) to the navigators")
+    tg.add_argument("--cam", required=True, help="camera id")
+    tg.add_argument("--pixel", nargs=2, type=float, metavar=("U", "V"), required=True, help="column, row")
+    tg.add_argument("--robot", default=None, help="a particular robot (default: any)")
+    tg.add_argument("--source", default="cli", choices=["cli", "operator", "alarm"])
+    tg.add_argument("--id", dest="target_id", default=None, help="target id (default: random)")
+    tg.add_argument("--cancel", action="store_true", help="cancel this target id")
+
+    es = sub.add_parser("estop", help="engage (or --clear) the e-stop of a robot or all robots")
+    es.add_argument("--robot", default="*", help="robot id (default: all)")
+    es.add_argument("--clear", action="store_true", help="release the e-stop")
+    es.add_argument("--reason", default="", help="why")
+
+    ev = sub.add_parser("events", help="print events as JSON lines (what an alarm system would receive)")
+    ev.add_argument("--kind", default="*", help="event kind (default: all)")
+    ev.add_argument("--count", type=int, default=0, help="stop after N events (default: run until Ctrl-C)")
+    ev.add_argument("--timeout", type=float, default=0.0, help="stop after this many seconds (0 = never)")
+
+    for name, table in (("bench", BENCHES), ("eval", EVALS)):
+        b = sub.add_parser(name, help=f"{name} a part: {', '.join(table)} (or all); --json prints one object")
+        b.add_argument("part", choices=[*table, "all"])
+        b.add_argument("args", nargs=argparse.REMAINDER, help="the part's own options")
+
+    for name in ("record", "replay"):
+        r = sub.add_parser(name, help=f"{name} bus traffic (MCAP)")
+        r.add_argument("args", nargs=argparse.REMAINDER)
+    return p
+
+
+def run_cli(argv: list[str]) -> int:
+    """Parse `argv` and run the chosen sub-command."""
+    args = _parser().parse_args(argv)
+    from services.runtime.service import configure_logging
+
+    configure_logging(args.log_level)
+    handler = _COMMANDS[args.command]
+    return handler(args)
+
+
+def _up(args: argparse.Namespace) -> int:
+    from services.runtime.launcher import run_manifest
+
+    return run_manifest(args.manifest)
+
+
+def _router(args: argparse.Namespace) -> int:
+    from services.runtime.router import run_router
+
+    return run_router(args.config, args.listen)
+
+
+def _service(args: argparse.Namespace) -> int:
+    from services.runtime.service import run_service
+
+    return run_service(args.name, args.id, args.config)
+
+
+def _sim(args: argparse.Namespace) -> int:
+    return _call_part("sim.cli", args.args)
+
+
+def _schemas(args: argparse.Namespace) -> int:
+    from schemas.export import export
+
+    for path in export(args.dir):
+        print(path)
+    return 0
+
+
+def _status(args: argparse.Namespace) -> int:
+    from services.runtime.status import collect_status, format_status
+
+    report = collect_status(wait_s=args.wait)
+    print(json.dumps(report) if args.json else format_status(report))
+    return 0
+
+
+def _target(args: argparse.Namespace) -> int:
+    from schemas.messages import Target
+    from services.runtime import Bus
+
+    with Bus() as bus:
+        target = Target(
+            stamp_ns=time.time_ns(),
+            target_id=args.target_id or uuid.uuid4().hex[:12],
+            cam_id=args.cam,
+            pixel=(args.pixel[0], args.pixel[1]),
+            source=args.source,
+            robot_id=args.robot,
+            cancel=args.cancel,
+        )
+        bus.put(bus.keys.target(args.cam), target, kind="command")
+        time.sleep(0.2)  # let the session flush before it closes
+        print(target.model_dump_json())
+    return 0
+
+
+def _estop(args: argparse.Namespace) -> int:
+    from schemas.messages import EStop
+    from services.runtime import Bus
+
+    with Bus() as bus:
+        msg = EStop(
+            stamp_ns=time.time_ns(),
+            robot_id=args.robot,
+            engaged=not args.clear,
+            source="cli",
+            reason=args.reason,
+        )
+        bus.put(bus.keys.estop(args.robot), msg, kind="command")
+        time.sleep(0.2)
+        print(msg.model_dump_json())
+    return 0
+
+
+def _events(args: argparse.Namespace) -> int:
+    import threading
+
+    from schemas.messages import Event
+    from services.runtime import Bus
+
+    done = threading.Event()
+    seen = 0
+
+    def on_event(event: Event, _key: str) -> None:
+        nonlocal seen
+        print(event.model_dump_json(), flush=True)
+        seen += 1
+        if args.count and seen >= args.count:
+            done.set()
+
+    with Bus() as bus:
+        bus.subscribe(bus.keys.event(args.kind), Event, on_event)
+        with contextlib.suppress(KeyboardInterrupt):
+            done.wait(args.timeout if args.timeout > 0 else None)
+    return 0
+
+
+def _bench_or_eval(table: dict[str, str], args: argparse.Namespace) -> int:
+    parts = list(table) if args.part == "all" else [args.part]
+    code = 0
+    for part in parts:
+        code |= _call_part(table[part], args.args)
+    return code
+
+
+def _call_part(module_name: str, argv: list[str]) -> int:
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        if module_name.startswith(exc.name or "\0"):
+            print(f"{module_name} is not built yet", file=sys.stderr)
+            return 2
+        raise
+    return int(module.main(list(argv)) or 0)
+
+
+def _record(args: argparse.Namespace) -> int:
+    return _call_part("services.recorder.record", args.args)
+
+
+def _replay(args: argparse.Namespace) -> int:
+    return _call_part("services.recorder.replay", args.args)
+
+
+_COMMANDS = {
+    "up": _up,
+    "status": _status,
+    "router": _router,
+    "service": _service,
+    "sim": _sim,
+    "schemas": _schemas,
+    "target": _target,
+    "estop": _estop,
+    "events": _events,
+    "bench": lambda a: _bench_or_eval(BENCHES, a),
+    "eval": lambda a: _bench_or_eval(EVALS, a),
+    "record": _record,
+    "replay": _replay,
+}

@@ -1,0 +1,67 @@
+"""Zenoh session profiles: how a process joins the bus.
+
+Every configuration built here disables multicast and gossip scouting: a process only talks to the endpoints
+it is given. The endpoint defaults to the local router on 127.0.0.1.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from schemas.keys import DEFAULT_PREFIX
+
+DEFAULT_ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
+DEPLOY_DIR = Path(__file__).resolve().parents[2] / "deploy"
+
+
+class BusConfig(BaseSettings):
+    """How to reach the bus. Environment: INTERCEPT_ZENOH_MODE, INTERCEPT_ZENOH_CONNECT (comma-separated),
+    INTERCEPT_ZENOH_LISTEN, INTERCEPT_ZENOH_CONFIG (a JSON5 file used as the base), INTERCEPT_PREFIX."""
+
+    model_config = SettingsConfigDict(env_prefix="INTERCEPT_", extra="ignore")
+
+    zenoh_mode: Literal["client", "peer", "router"] = "client"
+    zenoh_connect: list[str] = Field(default_factory=lambda: [DEFAULT_ROUTER_ENDPOINT])
+    zenoh_listen: list[str] = Field(default_factory=list)
+    zenoh_config: Path | None = None
+    prefix: str = DEFAULT_PREFIX
+
+    @classmethod
+    def from_env(cls, **overrides: object) -> BusConfig:
+        """The environment's configuration, with explicit overrides (None values are ignored)."""
+        return cls(**{k: v for k, v in overrides.items() if v is not None})
+
+    def to_zenoh(self):  # -> zenoh.Config
+        """A `zenoh.Config` for this profile: the base file (if any) with this profile's settings on top."""
+        import zenoh
+
+        cfg = zenoh.Config.from_file(str(self.zenoh_config)) if self.zenoh_config else zenoh.Config()
+        listen = list(self.zenoh_listen)
+        if self.zenoh_mode == "peer" and not listen:
+            listen = ["tcp/127.0.0.1:0"]  # never zenoh's default all-interfaces listener
+        for key, value in (
+            ("mode", self.zenoh_mode),
+            ("connect/endpoints", list(self.zenoh_connect)),
+            ("listen/endpoints", listen),
+            ("scouting/multicast/enabled", False),
+            ("scouting/gossip/enabled", False),
+        ):
+            cfg.insert_json5(key, json.dumps(value))
+        return cfg
+
+    def child_env(self) -> dict[str, str]:
+        """Environment variables that give a child process this same bus."""
+        env = {
+            "INTERCEPT_ZENOH_MODE": self.zenoh_mode,
+            "INTERCEPT_ZENOH_CONNECT": json.dumps(self.zenoh_connect),
+            "INTERCEPT_ZENOH_LISTEN": json.dumps(self.zenoh_listen),
+            "INTERCEPT_PREFIX": self.prefix,
+        }
+        if self.zenoh_config is not None:
+            env["INTERCEPT_ZENOH_CONFIG"] = str(self.zenoh_config)
+        return env

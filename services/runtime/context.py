@@ -1,0 +1,284 @@
+"""What a service adapter is handed: typed bus access whose handlers all run on one worker thread, timers,
+events, health and a clean stop.
+
+zenoh delivers samples on its own threads; a long callback there drops messages. So callbacks only enqueue
+the raw payload; validation and the handler run on the service's worker thread, in arrival order. A
+`latest_only` subscription keeps just the newest payload (frames: a late frame is worthless).
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import logging
+import os
+import queue
+import threading
+import time
+import traceback
+from collections import defaultdict
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+import zenoh
+
+from schemas.keys import Keys
+from schemas.messages import Event, EventKind, Health, Message
+from services.runtime.bus import Bus, TypedPublisher, decode, default_max_bytes, reply
+
+M = TypeVar("M", bound=Message)
+
+#: Bound of the worker queue; beyond it new inputs are dropped (and counted) rather than piling up.
+MAX_QUEUED = 10_000
+#: At most this many log lines per (source, reason) every LOG_WINDOW_S; the rest are counted.
+LOG_BURST = 5
+LOG_WINDOW_S = 10.0
+
+
+class ServiceContext:
+    """One running service instance."""
+
+    def __init__(self, service: str, instance_id: str, bus: Bus, *, health_period_s: float = 2.0):
+        self.service = service
+        self.instance_id = instance_id
+        self.bus = bus
+        self.keys: Keys = bus.keys
+        self.log = logging.getLogger(f"intercept.{service}.{instance_id}")
+        self.stopping = threading.Event()
+        self.received = 0
+        self.dropped = 0
+        self.errors = 0
+        self.drop_reasons: dict[str, int] = defaultdict(int)
+        self.status = "ok"
+        self.status_detail = ""
+        self._started = time.monotonic()
+        self._last_input: float | None = None
+        self._queue: queue.Queue[Callable[[], None]] = queue.Queue(MAX_QUEUED)
+        self._timers: list[tuple[float, int, float, Callable[[], None]]] = []
+        self._timer_ids = itertools.count()
+        self._stop_callbacks: list[Callable[[], None]] = []
+        self._log_windows: dict[tuple[str, str], list[float]] = {}
+        self._counter_lock = threading.Lock()
+        self._health_pub = bus.publisher(self.keys.health(service, instance_id), Health)
+        self._alive = bus.declare_alive(self.keys.alive(service, instance_id))
+        self._event_pubs: dict[EventKind, TypedPublisher] = {}
+        self.every(health_period_s, self.publish_health)
+
+    # ------------------------------------------------------------------ publishing
+    def publisher(self, key: str, model: type[Message], kind: str = "data") -> TypedPublisher:
+        """A typed publisher; counted in health."""
+        return self.bus.publisher(key, model, kind)  # type: ignore[arg-type]
+
+    def event(self, kind: EventKind, text: str, severity: str = "info", **fields: Any) -> Event:
+        """Publish an event on `event/<kind>` and log it."""
+        pub = self._event_pubs.get(kind)
+        if pub is None:
+            pub = self._event_pubs[kind] = self.bus.publisher(self.keys.event(kind.value), Event)
+        event = Event(
+            stamp_ns=self.now_ns(),
+            kind=kind,
+            severity=severity,  # type: ignore[arg-type]
+            service=self.service,
+            instance_id=self.instance_id,
+            text=text,
+            **fields,
+        )
+        pub.put(event)
+        (self.log.warning if severity != "info" else self.log.info)("event %s: %s", kind.value, text)
+        return event
+
+    # ------------------------------------------------------------------ subscribing
+    def subscribe(
+        self,
+        key_expr: str,
+        model: type[M],
+        handler: Callable[[M, str], None],
+        *,
+        latest_only: bool = False,
+        max_payload_bytes: int | None = None,
+    ) -> zenoh.Subscriber:
+        """Run `handler(message, key)` on the worker thread for each valid sample on `key_expr`."""
+        limit = max_payload_bytes if max_payload_bytes is not None else default_max_bytes(model)
+
+        def work(key: str, payload: bytes) -> None:
+            try:
+                message = decode(model, payload, limit)
+            except ValueError as exc:
+                self.count_drop(key, str(exc))
+                return
+            self._note_input()
+            self._run(handler, message, key)
+
+        if latest_only:
+            slot: dict[str, tuple[str, bytes]] = {}
+            slot_lock = threading.Lock()
+
+            def take_latest() -> None:
+                with slot_lock:
+                    item = slot.pop("latest", None)
+                if item is not None:
+                    work(*item)
+
+            def on_raw(key: str, payload: bytes) -> None:
+                with slot_lock:
+                    pending = "latest" in slot
+                    slot["latest"] = (key, payload)
+                if not pending:
+                    self._enqueue(take_latest, key)
+        else:
+
+            def on_raw(key: str, payload: bytes) -> None:
+                self._enqueue(lambda: work(key, payload), key)
+
+        return self.bus.subscribe_raw(key_expr, on_raw)
+
+    def queryable(
+        self, key_expr: str, model: type[M], handler: Callable[[M, str], Message | None]
+    ) -> zenoh.Queryable:
+        """Answer queries on `key_expr`: `handler(request, key)` runs on the worker thread."""
+
+        def work(query: zenoh.Query) -> None:
+            with query:
+                key = str(query.key_expr)
+                payload = query.payload.to_bytes() if query.payload is not None else b""
+                try:
+                    request = decode(model, payload)
+                except ValueError as exc:
+                    self.count_drop(key, str(exc))
+                    query.reply_err(str(exc).encode())
+                    return
+                self._note_input()
+                answer = self._run(handler, request, key)
+                if answer is not None:
+                    reply(query, answer)
+
+        return self.bus.queryable_raw(key_expr, lambda q: self._enqueue(lambda: work(q), str(q.key_expr)))
+
+    def get(self, key_expr: str, request: Message, reply_model: type[M], timeout_s: float = 1.0) -> list[M]:
+        """Query the bus and wait (at most `timeout_s`) for the valid replies."""
+        return self.bus.get(key_expr, request, reply_model, timeout_s)
+
+    # ------------------------------------------------------------------ scheduling
+    def every(self, period_s: float, fn: Callable[[], None]) -> None:
+        """Run `fn()` on the worker thread every `period_s` seconds."""
+        if period_s <= 0:
+            raise ValueError("period_s must be positive")
+        heapq.heappush(self._timers, (time.monotonic() + period_s, next(self._timer_ids), period_s, fn))
+
+    def call_soon(self, fn: Callable[[], None]) -> None:
+        """Hand `fn` to the worker thread (safe from any thread)."""
+        self._enqueue(fn, "call_soon")
+
+    def on_stop(self, fn: Callable[[], None]) -> None:
+        """Run `fn()` when the service stops (in reverse order of registration)."""
+        self._stop_callbacks.append(fn)
+
+    @staticmethod
+    def now_ns() -> int:
+        """Wall-clock time in ns, for stamping at receipt (adapters only; cores use message stamps)."""
+        return time.time_ns()
+
+    # ------------------------------------------------------------------ health and drops
+    def count_drop(self, source: str, reason: str) -> None:
+        """Count a dropped input and log one line for it (rate-limited per source and reason)."""
+        short = reason.split(":")[0][:80]
+        with self._counter_lock:
+            self.dropped += 1
+            self.drop_reasons[short] += 1
+        self._log_limited(source, short, f"dropped {source}: {reason}")
+
+    def set_status(self, status: str, detail: str = "") -> None:
+        """Set the status reported in health ("ok", "degraded" or "fault")."""
+        self.status, self.status_detail = status, detail[:1024]
+
+    def health(self) -> Health:
+        """This instance's health now."""
+        now = time.monotonic()
+        with self._counter_lock:
+            return Health(
+                stamp_ns=self.now_ns(),
+                service=self.service,
+                instance_id=self.instance_id,
+                pid=os.getpid(),
+                uptime_s=now - self._started,
+                received=self.received,
+                published=self.bus.published,
+                dropped=self.dropped,
+                errors=self.errors,
+                last_input_age_s=None if self._last_input is None else now - self._last_input,
+                drop_reasons=dict(self.drop_reasons),
+                status=self.status,  # type: ignore[arg-type]
+                detail=self.status_detail,
+            )
+
+    def publish_health(self) -> None:
+        """Publish a health message now."""
+        self._health_pub.put(self.health())
+
+    # ------------------------------------------------------------------ the worker loop
+    def spin(self) -> None:
+        """Run handlers and timers on this thread until `stop()` (or SIGINT/SIGTERM via `run_service`)."""
+        try:
+            while not self.stopping.is_set():
+                timeout = 0.2
+                if self._timers:
+                    timeout = min(timeout, max(0.0, self._timers[0][0] - time.monotonic()))
+                try:
+                    item = self._queue.get(timeout=timeout)
+                except queue.Empty:
+                    item = None
+                if item is not None:
+                    self._run(item)
+                self._run_due_timers()
+        finally:
+            self._shutdown()
+
+    def stop(self) -> None:
+        """Ask the worker loop to finish (safe from any thread or signal handler)."""
+        self.stopping.set()
+
+    def _run_due_timers(self) -> None:
+        now = time.monotonic()
+        while self._timers and self._timers[0][0] <= now:
+            due, tid, period, fn = heapq.heappop(self._timers)
+            self._run(fn)
+            next_due = due + period
+            if next_due < now:  # fell behind: skip missed ticks rather than bursting
+                next_due = now + period
+            heapq.heappush(self._timers, (next_due, tid, period, fn))
+
+    def _run(self, fn: Callable[..., Any], *args: Any) -> Any:
+        try:
+            return fn(*args)
+        except Exception as exc:  # noqa: BLE001 - a bad input or bug must not kill the service
+            with self._counter_lock:
+                self.errors += 1
+            self._log_limited(
+                "handler", type(exc).__name__, f"error in handler: {exc!r}\n{traceback.format_exc(limit=4)}"
+            )
+            return None
+
+    def _enqueue(self, fn: Callable[[], None], source: str) -> None:
+        try:
+            self._queue.put_nowait(fn)
+        except queue.Full:
+            self.count_drop(source, "worker queue full")
+
+    def _note_input(self) -> None:
+        with self._counter_lock:
+            self.received += 1
+            self._last_input = time.monotonic()
+
+    def _log_limited(self, source: str, reason: str, line: str) -> None:
+        now = time.monotonic()
+        window = self._log_windows.setdefault((source, reason), [])
+        window[:] = [t for t in window if now - t < LOG_WINDOW_S]
+        if len(window) < LOG_BURST:
+            window.append(now)
+            self.log.warning(line)
+
+    def _shutdown(self) -> None:
+        for fn in reversed(self._stop_callbacks):
+            self._run(fn)
+        self._stop_callbacks.clear()
+        self.bus.close()

@@ -1,0 +1,42 @@
+"""`intercept router`: a zenoh router in router mode, run from Python."""
+
+from __future__ import annotations
+
+import json
+import logging
+import signal
+import threading
+from pathlib import Path
+
+import zenoh
+
+from services.runtime.config import DEPLOY_DIR
+
+DEFAULT_ROUTER_CONFIG = DEPLOY_DIR / "zenoh" / "router.json5"
+log = logging.getLogger("intercept.router")
+
+
+def router_config(config_path: Path | None = None, listen: list[str] | None = None) -> zenoh.Config:
+    """The router's zenoh config: the JSON5 file, with `listen` overriding its endpoints; scouting off."""
+    cfg = zenoh.Config.from_file(str(config_path or DEFAULT_ROUTER_CONFIG))
+    cfg.insert_json5("mode", '"router"')
+    if listen:
+        cfg.insert_json5("listen/endpoints", json.dumps(listen))
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    cfg.insert_json5("scouting/gossip/enabled", "false")
+    return cfg
+
+
+def run_router(config_path: Path | None = None, listen: list[str] | None = None) -> int:
+    """Run the router until SIGINT/SIGTERM."""
+    cfg = router_config(config_path, listen)
+    session = zenoh.open(cfg)
+    endpoints = json.loads(cfg.get_json("listen/endpoints") or "[]")
+    log.info("zenoh router %s listening on %s", session.zid(), ", ".join(endpoints))
+    print(f"router listening on {', '.join(endpoints)}", flush=True)
+    done = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: done.set())
+    signal.signal(signal.SIGTERM, lambda *_: done.set())
+    done.wait()
+    session.close()
+    return 0

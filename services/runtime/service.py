@@ -1,0 +1,86 @@
+"""Run one service instance: `intercept service NAME --id ID [--config FILE]`.
+
+A service is the module `services.<name>.adapter` with a `Settings` model (a `ServiceSettings`) and
+`start(ctx, settings)`, which declares the service's subscriptions, publishers and timers. The runtime then
+runs the worker loop until SIGINT or SIGTERM and closes the session cleanly.
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import signal
+import sys
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+from services.runtime.bus import Bus
+from services.runtime.config import BusConfig
+from services.runtime.context import ServiceContext
+
+SERVICE_NAMES = ("camera", "detector", "localizer", "mapstore", "navigator", "bridge", "console", "recorder")
+
+
+def configure_logging(level: str = "INFO") -> None:
+    """One line per record on stderr: time, level, logger, message."""
+    logging.basicConfig(
+        level=getattr(logging, level.upper(), logging.INFO),
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+        stream=sys.stderr,
+    )
+
+
+def load_adapter(name: str) -> ModuleType:
+    """The adapter module of a service (`bridge`, ...) or any module path (`mypkg.my_adapter`)."""
+    if "." in name:
+        return _check_adapter(importlib.import_module(name), name)
+    if name not in SERVICE_NAMES:
+        raise SystemExit(f"unknown service {name!r}; services: {', '.join(SERVICE_NAMES)}")
+    try:
+        module = importlib.import_module(f"services.{name}.adapter")
+    except ModuleNotFoundError as exc:
+        if exc.name in (f"services.{name}", f"services.{name}.adapter"):
+            raise SystemExit(f"service {name!r} is not built yet (no services/{name}/adapter.py)") from None
+        raise
+    return _check_adapter(module, f"services/{name}/adapter.py")
+
+
+def _check_adapter(module: ModuleType, where: str) -> ModuleType:
+    for attr in ("Settings", "start"):
+        if not hasattr(module, attr):
+            raise SystemExit(f"{where} has no {attr}")
+    return module
+
+
+def run_service(
+    name: str,
+    instance_id: str,
+    config_path: str | Path | None = None,
+    values: dict[str, Any] | None = None,
+    bus_config: BusConfig | None = None,
+) -> int:
+    """Run a service instance in this process until SIGINT/SIGTERM; returns the exit code."""
+    adapter = load_adapter(name)
+    service = getattr(adapter, "SERVICE", name)
+    settings = adapter.Settings.load(service, config_path, values)
+    bus = Bus(bus_config or BusConfig.from_env())
+    ctx = ServiceContext(service, instance_id, bus)
+
+    def on_signal(signum: int, _frame: object) -> None:
+        ctx.log.info("signal %s: stopping", signal.Signals(signum).name)
+        ctx.stop()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    ctx.log.info("starting (prefix %s, bus %s)", bus.config.prefix, ",".join(bus.config.zenoh_connect))
+    try:
+        adapter.start(ctx, settings)
+    except Exception:
+        ctx.log.exception("start failed")
+        ctx.stop()
+        ctx.spin()
+        return 1
+    ctx.spin()
+    ctx.log.info("stopped")
+    return 0

@@ -1,0 +1,56 @@
+"""Typed service configuration: defaults that run, a YAML file on top, environment variables on top of that.
+
+A service `foo` reads `INTERCEPT_FOO_<FIELD>` (nested fields with `__`), e.g. `INTERCEPT_BRIDGE_PORT=...`.
+"""
+
+from __future__ import annotations
+
+from contextvars import ContextVar
+from pathlib import Path
+from typing import Any, Self
+
+import yaml
+from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
+
+_yaml_data: ContextVar[dict[str, Any] | None] = ContextVar("_yaml_data", default=None)
+
+
+class _YamlData(PydanticBaseSettingsSource):
+    def get_field_value(self, field, field_name):  # noqa: ANN001, ANN201 - pydantic-settings API
+        return (_yaml_data.get() or {}).get(field_name), field_name, False
+
+    def __call__(self) -> dict[str, Any]:
+        return dict(_yaml_data.get() or {})
+
+
+class ServiceSettings(BaseSettings):
+    """Base of every service's settings model."""
+
+    model_config = SettingsConfigDict(extra="forbid", env_nested_delimiter="__", frozen=True)
+
+    @classmethod
+    def settings_customise_sources(
+        cls,
+        settings_cls: type[BaseSettings],
+        init_settings: PydanticBaseSettingsSource,
+        env_settings: PydanticBaseSettingsSource,
+        dotenv_settings: PydanticBaseSettingsSource,
+        file_secret_settings: PydanticBaseSettingsSource,
+    ) -> tuple[PydanticBaseSettingsSource, ...]:
+        return init_settings, env_settings, _YamlData(settings_cls)
+
+    @classmethod
+    def load(cls, service: str, path: str | Path | None = None, values: dict[str, Any] | None = None) -> Self:
+        """Settings from `values` (or the YAML file at `path`), with `INTERCEPT_<SERVICE>_*` env on top."""
+        data = dict(values or {})
+        if path is not None:
+            with open(path, encoding="utf-8") as f:
+                loaded = yaml.safe_load(f) or {}
+            if not isinstance(loaded, dict):
+                raise ValueError(f"{path}: settings must be a YAML mapping")
+            data = {**loaded, **data}
+        token = _yaml_data.set(data)
+        try:
+            return cls(_env_prefix=f"INTERCEPT_{service.upper().replace('-', '_')}_")
+        finally:
+            _yaml_data.reset(token)

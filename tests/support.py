@@ -1,0 +1,54 @@
+"""Plain helpers for tests (fixtures are in conftest.py)."""
+
+from __future__ import annotations
+
+import os
+import socket
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from services.runtime import BusConfig
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_DATA = REPO.parent / "shared" / "data"
+
+
+def free_port_number() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for(
+    predicate: Callable[[], object], timeout_s: float, what: str, interval_s: float = 0.05
+) -> object:
+    """Poll `predicate` until it returns something truthy; fail the test after `timeout_s`."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(interval_s)
+    pytest.fail(f"timed out after {timeout_s:.1f} s waiting for {what}")
+
+
+def _port_open(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.settimeout(0.2)
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+def child_env(endpoint: str, extra: dict[str, str] | None = None) -> dict[str, str]:
+    """Environment for a child process on the test's bus."""
+    bus = BusConfig(zenoh_connect=[endpoint])
+    return {**os.environ, **bus.child_env(), "PYTHONUNBUFFERED": "1", **(extra or {})}
+
+
+def intercept_argv(*args: str) -> list[str]:
+    """argv that runs `intercept ARGS` with this interpreter, from the repo."""
+    return [sys.executable, "-m", "services.cli", *args]
