@@ -1,0 +1,276 @@
+"""One robot's localizer: bus messages in, pose estimates out, around the particle filter.
+
+It keeps what the filter itself does not: the odometry history (so each sonar reading is placed where the
+robot was when it was taken), which front beams are fresh, update gating, the converged flag and confidence,
+and link-loss / odometry-jump handling. Time comes only from message stamps.
+
+Confidence = (probability mass within R of the estimate) × (EMA of the share of beams that agree with the
+map as seen from the estimate). `converged` turns on at `converge_confidence` with a tight enough cloud and
+off below `lose_confidence` (hysteresis). The mapping store stores correspondences only while it is set.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from schemas.messages import EventKind, Odometry, ParticleCloud, PoseEstimate, Sonar
+from schemas.prior_map import PriorMap
+from schemas.robot_model import RobotModel
+from services.localizer.freespace import FreeSpace
+from services.localizer.particle_filter import Estimate, FilterConfig, ParticleFilter, wrap
+from services.localizer.raycast import Caster, ExactCaster, TableCaster
+
+Pose2 = tuple[float, float, float]
+
+
+def make_caster(prior_map: PriorMap, max_range_m: float, config: FilterConfig, cache_dir: str | Path | None) -> Caster:
+    """The ray caster the configuration names (the table is loaded from / written to cache_dir)."""
+    segments = prior_map.segments()
+    if config.caster == "exact":
+        return ExactCaster(segments, max_range_m, config.cone_rad, config.cone_rays)
+    return TableCaster(
+        segments,
+        prior_map.bounds(),
+        max_range_m,
+        res_m=config.table_res_m,
+        n_theta=config.table_n_theta,
+        cone_rad=config.cone_rad,
+        cache_dir=cache_dir,
+    )
+
+
+def relative(a: Pose2, b: Pose2) -> Pose2:
+    """Pose b expressed in the frame of pose a (a⁻¹ ∘ b)."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    return (c * dx + s * dy, -s * dx + c * dy, float(wrap(b[2] - a[2])))
+
+
+def compose(a: Pose2, b: Pose2) -> Pose2:
+    """a ∘ b."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return (a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], float(wrap(a[2] + b[2])))
+
+
+@dataclass
+class Notice:
+    """Something the adapter should tell the world (an event) or count (a dropped input)."""
+
+    kind: EventKind | None
+    text: str
+    severity: str = "info"
+    drop_reason: str | None = None
+
+
+@dataclass
+class UpdateStats:
+    """Counters the evaluation and health reports read."""
+
+    sonar_messages: int = 0
+    updates: int = 0
+    gated: int = 0
+    link_losses: int = 0
+    odometry_jumps: int = 0
+    relocalizations: int = 0
+    dropped: dict[str, int] = field(default_factory=dict)
+
+
+class Localizer:
+    """A robot's Monte Carlo localizer on a prior map."""
+
+    def __init__(
+        self,
+        prior_map: PriorMap,
+        robot: RobotModel,
+        config: FilterConfig,
+        robot_id: str = "r1",
+        seed: int = 0,
+        cache_dir: str | Path | None = None,
+        caster: Caster | None = None,
+    ):
+        self.prior_map = prior_map
+        self.robot = robot
+        self.config = config
+        self.robot_id = robot_id
+        self.max_range_m = robot.sonar_max_range_m
+        self.caster = caster or make_caster(prior_map, self.max_range_m, config, cache_dir)
+        res = config.table_res_m if config.caster == "table" else 0.05
+        self.free_space = FreeSpace(prior_map, res_m=res, clearance_m=config.free_clearance_m)
+        self.filter = ParticleFilter(config, self.free_space, self.caster, np.random.default_rng(seed))
+        self.mounts = {s.index: (s.x_m, s.y_m, s.heading_rad) for s in robot.front_sonars()}
+        self.odom_history: deque[tuple[int, Pose2]] = deque(maxlen=64)
+        self.filter_odom: Pose2 | None = None  # odometry pose the particles were last drifted to
+        self.pending: dict[int, tuple[float, Pose2]] = {}  # sonar index -> (range m, odom pose at reading)
+        self.fit_ema = 0.0
+        self.converged = False
+        self.confidence = 0.0
+        self.lost_updates = 0
+        self.last_estimate: Estimate | None = None
+        self.stats = UpdateStats()
+
+    # ------------------------------------------------------------------------------------------ inputs
+    def on_odometry(self, msg: Odometry) -> list[Notice]:
+        """Record an odometry pose; detect link loss (a gap in stamps) and odometry jumps or resets."""
+        pose = (msg.x_m, msg.y_m, msg.theta_rad)
+        if not self.odom_history:
+            self.odom_history.append((msg.stamp_ns, pose))
+            self.filter_odom = pose
+            return []
+        last_ns, last_pose = self.odom_history[-1]
+        if msg.stamp_ns <= last_ns:
+            return [self._drop("odometry stamp not newer than the last")]
+        dt_s = (msg.stamp_ns - last_ns) * 1e-9
+        step = relative(last_pose, pose)
+        c = self.config
+        jumped = (
+            math.hypot(step[0], step[1]) > c.max_speed_mps * dt_s + 0.05
+            or abs(step[2]) > c.max_turn_radps * dt_s + 0.05
+        )
+        notices: list[Notice] = []
+        if dt_s > c.link_loss_s or jumped:
+            # The robot may have moved unseen (or its odometry was reset): restart odometry from here and
+            # widen the belief instead of applying a delta nobody can vouch for.
+            self._drift_to(last_pose)
+            self.odom_history.clear()
+            self.pending.clear()
+            self.filter_odom = pose
+            if dt_s > c.link_loss_s:
+                self.stats.link_losses += 1
+                text = f"odometry gap of {dt_s:.1f} s (link loss); relocalizing"
+            else:
+                self.stats.odometry_jumps += 1
+                text = f"odometry jumped {math.hypot(step[0], step[1]):.2f} m in {dt_s:.2f} s; relocalizing"
+            self.filter.scatter(c.reappear_random_frac, c.reappear_sigma_xy_m, c.reappear_sigma_theta_rad)
+            notices.append(self._set_converged(False, text))
+        self.odom_history.append((msg.stamp_ns, pose))
+        return [n for n in notices if n is not None]
+
+    def on_sonar(self, msg: Sonar) -> tuple[PoseEstimate | None, list[Notice]]:
+        """Take a sonar message's front readings; run a filter update when enough beams are fresh."""
+        self.stats.sonar_messages += 1
+        if not self.odom_history:
+            return None, [self._drop("sonar before any odometry")]
+        reading_pose = self._odom_at(msg.stamp_ns)
+        max_range = min(msg.max_range_m, self.max_range_m)
+        for index, range_m in msg.ranges_m.items():
+            if index in self.mounts and range_m >= self.robot.sonar_min_range_m:
+                self.pending[index] = (min(range_m, max_range), reading_pose)
+        if len(self.pending) < self.config.min_beams_per_update:
+            return None, []
+        return self._update(msg.stamp_ns)
+
+    # ---------------------------------------------------------------------------------------- the cycle
+    def _update(self, stamp_ns: int) -> tuple[PoseEstimate | None, list[Notice]]:
+        c = self.config
+        now = self.odom_history[-1][1]
+        delta = relative(self.filter_odom, now)
+        if self.stats.updates and math.hypot(delta[0], delta[1]) < c.gate_distance_m and abs(delta[2]) < (
+            c.gate_angle_rad or math.inf
+        ):
+            self.stats.gated += 1
+            self.pending.clear()
+            return None, []
+        # Each reading's sonar pose in the robot frame now: where the robot was then, relative to now.
+        indices = sorted(self.pending)
+        mounts = np.array(
+            [compose(relative(now, self.pending[i][1]), self.mounts[i]) for i in indices], dtype=np.float64
+        )
+        ranges = np.array([self.pending[i][0] for i in indices])
+        self.pending.clear()
+        self.filter_odom = now
+        est = self.filter.step(delta, mounts, ranges)
+        self.stats.updates += 1
+        notices = self._assess(est, mounts, ranges)
+        self.last_estimate = est
+        return self.pose_message(stamp_ns, est), [n for n in notices if n is not None]
+
+    def _assess(self, est: Estimate, mounts: np.ndarray, ranges: np.ndarray) -> list[Notice | None]:
+        """Update fit, confidence and the converged flag; relocalize after being lost for long."""
+        c = self.config
+        pose = np.array([[est.x_m, est.y_m, est.theta_rad]])
+        expected = self.filter.expected_ranges(pose, mounts)[0]
+        agree = float(np.mean(np.abs(expected - ranges) <= c.fit_tol_m))
+        self.fit_ema += c.fit_ema_alpha * (agree - self.fit_ema)
+        self.confidence = float(np.clip(est.mass * self.fit_ema, 0.0, 1.0))
+        std_xy = math.sqrt(max(0.0, est.covariance[0, 0] + est.covariance[1, 1]))
+        std_th = math.sqrt(max(0.0, est.covariance[2, 2]))
+        tight = std_xy <= c.converge_max_std_xy_m and std_th <= c.converge_max_std_theta_rad
+        notices: list[Notice | None] = []
+        if not self.converged and self.confidence >= c.converge_confidence and tight:
+            notices.append(self._set_converged(True, f"converged (confidence {self.confidence:.2f})"))
+        elif self.converged and (self.confidence < c.lose_confidence or not tight):
+            notices.append(self._set_converged(False, f"lost (confidence {self.confidence:.2f})"))
+        self.lost_updates = 0 if self.converged else self.lost_updates + 1
+        if c.relocalize_lost_updates and self.lost_updates >= c.relocalize_lost_updates and self.fit_ema < 0.5:
+            self.filter.initialize_uniform()
+            self.stats.relocalizations += 1
+            self.lost_updates = 0
+            self.fit_ema = 0.0
+        return notices
+
+    # ------------------------------------------------------------------------------------------ outputs
+    def pose_message(self, stamp_ns: int, est: Estimate) -> PoseEstimate:
+        """The estimate as a bus message."""
+        return PoseEstimate(
+            stamp_ns=stamp_ns,
+            robot_id=self.robot_id,
+            map_id=self.prior_map.name[:64],
+            x_m=est.x_m,
+            y_m=est.y_m,
+            theta_rad=est.theta_rad,
+            covariance=tuple(float(v) for v in est.covariance.ravel()),
+            converged=self.converged,
+            confidence=self.confidence,
+            n_particles=self.filter.n,
+        )
+
+    def particle_cloud(self, stamp_ns: int, max_points: int = 300) -> ParticleCloud:
+        """A random subset of the particles (for display)."""
+        pf = self.filter
+        pick = np.arange(pf.n) if pf.n <= max_points else pf.rng.choice(pf.n, max_points, replace=False)
+        pts = pf.particles[pick]
+        w = pf.weights[pick]
+        return ParticleCloud(
+            stamp_ns=stamp_ns,
+            robot_id=self.robot_id,
+            particles=tuple((float(x), float(y), float(t)) for x, y, t in pts),
+            weights=tuple(float(v) for v in w / max(float(w.sum()), 1e-300)),
+        )
+
+    # ------------------------------------------------------------------------------------------ helpers
+    def _odom_at(self, stamp_ns: int) -> Pose2:
+        """Odometry pose at a stamp, interpolated in the history (clamped to its ends)."""
+        hist = self.odom_history
+        if stamp_ns >= hist[-1][0] or len(hist) == 1:
+            return hist[-1][1]
+        if stamp_ns <= hist[0][0]:
+            return hist[0][1]
+        for (t0, p0), (t1, p1) in zip(list(hist)[-2::-1], list(hist)[:0:-1], strict=True):
+            if t0 <= stamp_ns <= t1:
+                f = (stamp_ns - t0) / (t1 - t0)
+                d = relative(p0, p1)
+                return compose(p0, (f * d[0], f * d[1], f * d[2]))
+        return hist[-1][1]
+
+    def _drift_to(self, pose: Pose2) -> None:
+        """Apply the odometry since the last update up to `pose` (before odometry restarts)."""
+        if self.filter_odom is not None:
+            self.filter.drift(*relative(self.filter_odom, pose))
+        self.filter_odom = pose
+
+    def _set_converged(self, value: bool, text: str) -> Notice | None:
+        if value == self.converged:
+            return None
+        self.converged = value
+        if value:
+            return Notice(EventKind.LOCALIZATION_OK, text, "info")
+        return Notice(EventKind.LOCALIZATION_LOST, text, "warning")
+
+    def _drop(self, reason: str) -> Notice:
+        self.stats.dropped[reason] = self.stats.dropped.get(reason, 0) + 1
+        return Notice(None, reason, drop_reason=reason)

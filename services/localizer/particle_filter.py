@@ -1,0 +1,343 @@
+"""The sonar particle filter (Monte Carlo localization on a prior map), step by step as published:
+
+    drift     move every particle by the odometry delta since the last update (in its own frame, with noise)
+    update    ray-cast the 8 front sonars from each particle and score each beam's range difference with a
+              1-D Gaussian kernel look-up table, summed over the beams
+    estimate  probability-weighted mean of the particles within radius R of the most probable one
+    resample  roulette wheel for 96 % of the particles, 4 % redistributed uniformly over free space
+    diffuse   independent normal noise on x, y, θ
+
+`profile="paper"` is exactly that. Switches (each in `FilterConfig`) replace single steps with better
+variants: the AMCL beam mixture (hit / short / max / random) multiplied over beams, systematic (low-variance)
+resampling, augmented-MCL recovery (w_slow / w_fast) instead of the fixed 4 %, a KLD-adaptive particle count.
+Updates gated by distance / angle travelled live one level up, in `localizer.py`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from services.localizer.freespace import FreeSpace
+from services.localizer.raycast import Caster
+
+TWO_PI = 2 * math.pi
+
+
+class FilterConfig(BaseModel):
+    """Every parameter of the filter; `PROFILES` holds the named sets."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    n_particles: int = Field(default=1000, ge=10, le=1_000_000)
+    # Perception.
+    caster: Literal["table", "exact"] = "table"
+    table_res_m: float = Field(default=0.05, gt=0)
+    table_n_theta: int = Field(default=180, ge=8)
+    cone_rad: float = Field(default=0.0, ge=0, description="0 = one ray per beam; else nearest wall in the cone")
+    cone_rays: int = Field(default=5, ge=1, description="rays fanned across the cone (exact caster)")
+    beam_model: Literal["kernel_sum", "mixture"] = "kernel_sum"
+    kernel_sigma_m: float = Field(default=0.15, gt=0, description="Gaussian kernel width (both models' hit term)")
+    kernel_lut_step_m: float = Field(default=0.005, gt=0)
+    z_hit: float = 0.75
+    z_short: float = 0.1
+    z_max: float = 0.05
+    z_rand: float = 0.1
+    lambda_short_per_m: float = 0.5
+    beam_exponent: float = Field(default=1.0, gt=0, description="tempering of the product over beams")
+    # Resampling and recovery.
+    resampler: Literal["roulette", "systematic"] = "roulette"
+    recovery: Literal["fixed", "augmented"] = "fixed"
+    random_frac: float = Field(default=0.04, ge=0, le=1, description="fixed share redistributed uniformly")
+    alpha_slow: float = Field(default=0.01, gt=0, le=1)
+    alpha_fast: float = Field(default=0.2, gt=0, le=1)
+    random_frac_max: float = Field(default=0.3, ge=0, le=1)
+    kld: bool = False
+    kld_epsilon: float = Field(default=0.05, gt=0)
+    kld_z: float = Field(default=2.33, gt=0, description="upper 1 − δ quantile of N(0, 1); δ = 0.01")
+    kld_bin_xy_m: float = Field(default=0.25, gt=0)
+    kld_bin_theta_rad: float = Field(default=math.radians(15), gt=0)
+    kld_n_min: int = Field(default=200, ge=10)
+    # Motion.
+    drift_noise_trans_per_m: float = Field(default=0.1, ge=0, description="σ of translation per m travelled")
+    drift_noise_rot_per_rad: float = Field(default=0.1, ge=0, description="σ of rotation per rad turned")
+    drift_noise_rot_per_m: float = Field(default=0.05, ge=0, description="σ of rotation (rad) per m travelled")
+    diffuse_sigma_xy_m: float = Field(default=0.02, ge=0)
+    diffuse_sigma_theta_rad: float = Field(default=0.02, ge=0)
+    # Free space and the estimate.
+    free_clearance_m: float = Field(default=0.0, ge=0, description="uniform samples keep this far from walls")
+    estimate_radius_m: float = Field(default=0.5, gt=0)
+    # Around the filter (localizer.py): when to update, convergence, kidnap handling.
+    min_beams_per_update: int = Field(default=8, ge=1, le=16, description="fresh front beams that make an update")
+    gate_distance_m: float = Field(default=0.0, ge=0, description="update only after this much travel (or ...)")
+    gate_angle_rad: float = Field(default=0.0, ge=0, description="... this much turning); 0 and 0 = every time")
+    fit_tol_m: float = Field(default=0.3, gt=0, description="a beam agrees with the estimate within this")
+    fit_ema_alpha: float = Field(default=0.3, gt=0, le=1)
+    converge_confidence: float = Field(default=0.5, ge=0, le=1)
+    lose_confidence: float = Field(default=0.25, ge=0, le=1)
+    converge_max_std_xy_m: float = Field(default=0.25, gt=0)
+    converge_max_std_theta_rad: float = Field(default=0.25, gt=0)
+    relocalize_lost_updates: int = Field(default=0, ge=0, description="re-spread uniformly after this many lost")
+    link_loss_s: float = Field(default=1.0, gt=0, description="odometry gap treated as link loss")
+    reappear_random_frac: float = Field(default=0.5, ge=0, le=1, description="share re-spread after a loss")
+    reappear_sigma_xy_m: float = Field(default=0.3, ge=0)
+    reappear_sigma_theta_rad: float = Field(default=0.3, ge=0)
+    max_speed_mps: float = Field(default=2.2, gt=0, description="odometry faster than this is a jump/reset")
+    max_turn_radps: float = Field(default=8.8, gt=0)
+
+
+PROFILES: dict[str, dict[str, object]] = {
+    "paper": {},
+    "default": {
+        "beam_model": "mixture",
+        "resampler": "systematic",
+        "recovery": "augmented",
+        "free_clearance_m": 0.15,
+    },
+}
+
+
+def profile_config(profile: str, **overrides: object) -> FilterConfig:
+    """The named profile's configuration with field overrides applied."""
+    if profile not in PROFILES:
+        raise ValueError(f"unknown localizer profile {profile!r} (known: {', '.join(PROFILES)})")
+    return FilterConfig(**{**PROFILES[profile], **overrides})
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """The filter's pose estimate and how much of the belief supports it."""
+
+    x_m: float
+    y_m: float
+    theta_rad: float
+    covariance: np.ndarray  # 3 x 3 over (x, y, θ)
+    mass: float  # probability within estimate_radius_m of the most probable particle
+
+
+def wrap(angle_rad: np.ndarray) -> np.ndarray:
+    """Angles wrapped to [−π, π)."""
+    return (np.asarray(angle_rad) + math.pi) % TWO_PI - math.pi
+
+
+def gaussian_kernel_lut(sigma_m: float, step_m: float, max_m: float) -> np.ndarray:
+    """The 1-D Gaussian kernel exp(−d² / 2σ²) tabulated at d = 0, step, 2·step, … up to max_m."""
+    d = np.arange(0.0, max_m + step_m, step_m)
+    return np.exp(-0.5 * (d / sigma_m) ** 2)
+
+
+class ParticleFilter:
+    """Particles (x m, y m, θ rad) with weights, on one map's free space, with one ray caster."""
+
+    def __init__(self, config: FilterConfig, free_space: FreeSpace, caster: Caster, rng: np.random.Generator):
+        self.config = config
+        self.free_space = free_space
+        self.caster = caster
+        self.rng = rng
+        self.max_range_m = caster.max_range_m
+        self.kernel_lut = gaussian_kernel_lut(config.kernel_sigma_m, config.kernel_lut_step_m, 2 * self.max_range_m)
+        self.w_slow = 0.0
+        self.w_fast = 0.0
+        self.last_beam_likelihood = 0.0  # mean per-beam likelihood of the last update
+        self.initialize_uniform()
+
+    @property
+    def n(self) -> int:
+        """Current number of particles."""
+        return len(self.particles)
+
+    def initialize_uniform(self) -> None:
+        """Uniform belief over free space and heading (global localization)."""
+        self.particles = self.free_space.sample(self.rng, self.config.n_particles)
+        self.weights = np.full(self.n, 1.0 / self.n)
+        self.w_slow = self.w_fast = 0.0
+
+    def initialize_at(self, x_m: float, y_m: float, theta_rad: float, sigma_xy_m: float, sigma_theta_rad: float):
+        """Gaussian belief around a known pose."""
+        n = self.config.n_particles
+        self.particles = np.column_stack(
+            [
+                self.rng.normal(x_m, sigma_xy_m, n),
+                self.rng.normal(y_m, sigma_xy_m, n),
+                wrap(self.rng.normal(theta_rad, sigma_theta_rad, n)),
+            ]
+        )
+        self.weights = np.full(n, 1.0 / n)
+
+    def scatter(self, random_frac: float, sigma_xy_m: float, sigma_theta_rad: float) -> None:
+        """Widen the belief after the robot may have moved unseen: blur every particle, re-spread a share."""
+        n = self.n
+        self.particles[:, :2] += self.rng.normal(0.0, sigma_xy_m, (n, 2))
+        self.particles[:, 2] = wrap(self.particles[:, 2] + self.rng.normal(0.0, sigma_theta_rad, n))
+        n_random = int(round(random_frac * n))
+        if n_random:
+            pick = self.rng.choice(n, size=n_random, replace=False)
+            self.particles[pick] = self.free_space.sample(self.rng, n_random)
+        self.weights = np.full(n, 1.0 / n)
+        self.w_slow = self.w_fast = 0.0
+
+    # ------------------------------------------------------------------------------------------- drift
+    def drift(self, dx_m: float, dy_m: float, dtheta_rad: float) -> None:
+        """Move each particle by the odometry delta (dx, dy in the robot frame at the previous update)."""
+        c = self.config
+        dist = math.hypot(dx_m, dy_m)
+        sigma_t = c.drift_noise_trans_per_m * dist
+        sigma_r = c.drift_noise_rot_per_rad * abs(dtheta_rad) + c.drift_noise_rot_per_m * dist
+        n = self.n
+        ddx = dx_m + self.rng.normal(0.0, sigma_t, n) if sigma_t > 0 else np.full(n, dx_m)
+        ddy = dy_m + self.rng.normal(0.0, sigma_t, n) if sigma_t > 0 else np.full(n, dy_m)
+        dth = dtheta_rad + self.rng.normal(0.0, sigma_r, n) if sigma_r > 0 else np.full(n, dtheta_rad)
+        th = self.particles[:, 2]
+        cos_t, sin_t = np.cos(th), np.sin(th)
+        self.particles[:, 0] += cos_t * ddx - sin_t * ddy
+        self.particles[:, 1] += sin_t * ddx + cos_t * ddy
+        self.particles[:, 2] = wrap(th + dth)
+
+    # ------------------------------------------------------------------------------------------ update
+    def expected_ranges(self, poses: np.ndarray, mounts: np.ndarray) -> np.ndarray:
+        """Ray-cast ranges (P, B) for poses (P, 3) and sonar mounting poses (B, 3) in the robot frame."""
+        x, y, th = poses[:, 0:1], poses[:, 1:2], poses[:, 2:3]
+        cos_t, sin_t = np.cos(th), np.sin(th)
+        sx = x + cos_t * mounts[:, 0] - sin_t * mounts[:, 1]
+        sy = y + sin_t * mounts[:, 0] + cos_t * mounts[:, 1]
+        return self.caster.cast(sx, sy, th + mounts[:, 2])
+
+    def update(self, mounts: np.ndarray, ranges_m: np.ndarray) -> float:
+        """Weight particles by the sonar readings; returns the mean per-beam likelihood (for recovery)."""
+        expected = self.expected_ranges(self.particles, mounts)
+        measured = np.minimum(ranges_m, self.max_range_m)
+        if self.config.beam_model == "kernel_sum":
+            raw, per_beam = self._kernel_sum(expected, measured)
+        else:
+            raw, per_beam = self._mixture(expected, measured)
+        raw = np.where(self.free_space.contains(self.particles[:, 0], self.particles[:, 1]), raw, 0.0)
+        total = raw.sum()
+        if not np.isfinite(total) or total <= 0:
+            self.weights = np.full(self.n, 1.0 / self.n)  # no particle explains the readings
+        else:
+            self.weights = raw / total
+        self.last_beam_likelihood = float(per_beam)
+        return self.last_beam_likelihood
+
+    def _kernel_sum(self, expected: np.ndarray, measured: np.ndarray) -> tuple[np.ndarray, float]:
+        """Paper: Σ over beams of the kernel LUT at |measured − expected|."""
+        idx = np.minimum(
+            (np.abs(measured - expected) * (1.0 / self.config.kernel_lut_step_m)).astype(np.intp),
+            len(self.kernel_lut) - 1,
+        )
+        score = self.kernel_lut[idx].sum(axis=1)
+        return score, float(score.mean() / max(1, expected.shape[1]))
+
+    def _mixture(self, expected: np.ndarray, measured: np.ndarray) -> tuple[np.ndarray, float]:
+        """AMCL beam model: z_hit·N(z; ẑ, σ) + z_short·λe^(−λz) [z < ẑ] + z_max·[z = max] + z_rand/max, ∏ beams."""
+        c = self.config
+        idx = np.minimum(
+            (np.abs(measured - expected) * (1.0 / c.kernel_lut_step_m)).astype(np.intp), len(self.kernel_lut) - 1
+        )
+        p = c.z_hit * self.kernel_lut[idx] / (c.kernel_sigma_m * math.sqrt(TWO_PI))
+        short = measured < expected
+        p += np.where(short, c.z_short * c.lambda_short_per_m * np.exp(-c.lambda_short_per_m * measured), 0.0)
+        at_max = measured >= self.max_range_m - 1e-3
+        p += np.where(at_max, c.z_max, 0.0) + c.z_rand / self.max_range_m
+        log_p = np.log(p).sum(axis=1) * c.beam_exponent
+        raw = np.exp(log_p - log_p.max())
+        per_beam = np.exp(np.log(p).mean(axis=1))  # geometric mean: independent of the number of beams
+        return raw, float(per_beam.mean())
+
+    # ---------------------------------------------------------------------------------------- estimate
+    def estimate(self) -> Estimate:
+        """Probability-weighted mean of the particles within estimate_radius_m of the most probable one."""
+        best = self.particles[int(np.argmax(self.weights))]
+        d2 = (self.particles[:, 0] - best[0]) ** 2 + (self.particles[:, 1] - best[1]) ** 2
+        near = d2 <= self.config.estimate_radius_m**2
+        p, w = self.particles[near], self.weights[near]
+        mass = float(w.sum())
+        w = w / mass if mass > 0 else np.full(len(w), 1.0 / len(w))
+        x, y = float(w @ p[:, 0]), float(w @ p[:, 1])
+        theta = math.atan2(float(w @ np.sin(p[:, 2])), float(w @ np.cos(p[:, 2])))
+        resid = np.column_stack([p[:, 0] - x, p[:, 1] - y, wrap(p[:, 2] - theta)])
+        cov = (resid * w[:, None]).T @ resid
+        return Estimate(x, y, theta, cov, min(1.0, mass))
+
+    # ---------------------------------------------------------------------------------------- resample
+    def resample(self) -> None:
+        """Draw the next particle set: resampled by weight, plus a share uniform over free space."""
+        c = self.config
+        n_out = self._kld_count() if c.kld else c.n_particles
+        n_random = self._n_random(n_out)
+        n_keep = n_out - n_random
+        if c.resampler == "roulette":
+            idx = np.searchsorted(np.cumsum(self.weights), self.rng.random(n_keep) * self.weights.sum())
+        else:
+            positions = (self.rng.random() + np.arange(n_keep)) / n_keep
+            idx = np.searchsorted(np.cumsum(self.weights), positions * self.weights.sum())
+        idx = np.minimum(idx, self.n - 1)
+        kept = self.particles[idx]
+        self.particles = np.concatenate([kept, self.free_space.sample(self.rng, n_random)]) if n_random else kept
+        self.weights = np.full(n_out, 1.0 / n_out)
+
+    def _n_random(self, n_out: int) -> int:
+        """How many particles go uniform: a fixed share, or augmented MCL's max(0, 1 − w_fast / w_slow)."""
+        c = self.config
+        if c.recovery == "fixed":
+            return int(round(c.random_frac * n_out))
+        w_avg = self.last_beam_likelihood
+        if self.w_slow == 0.0:
+            self.w_slow = self.w_fast = w_avg
+        self.w_slow += c.alpha_slow * (w_avg - self.w_slow)
+        self.w_fast += c.alpha_fast * (w_avg - self.w_fast)
+        p_random = 0.0 if self.w_slow <= 0 else max(0.0, 1.0 - self.w_fast / self.w_slow)
+        return int(self.rng.binomial(n_out, min(p_random, c.random_frac_max)))
+
+    def _kld_count(self) -> int:
+        """KLD sampling: particles needed so the sample's KL error stays below ε with probability 1 − δ.
+
+        n(k) = (k − 1) / 2ε · (1 − 2/(9(k − 1)) + √(2/(9(k − 1))) · z)³ for k occupied (x, y, θ) bins,
+        evaluated on a weight-proportional draw in random order; the first n with n ≥ n(k(n)) is taken.
+        """
+        c = self.config
+        n_max = c.n_particles
+        draw = self.rng.choice(self.n, size=n_max, p=self.weights)
+        p = self.particles[draw]
+        bins = np.column_stack(
+            [
+                np.floor(p[:, 0] / c.kld_bin_xy_m),
+                np.floor(p[:, 1] / c.kld_bin_xy_m),
+                np.floor((p[:, 2] + math.pi) / c.kld_bin_theta_rad),
+            ]
+        ).astype(np.int64)
+        key = (bins[:, 0] * 100_003 + bins[:, 1]) * 1009 + bins[:, 2]
+        _, first = np.unique(key, return_index=True)
+        new_bin = np.zeros(n_max, dtype=np.int64)
+        new_bin[first] = 1
+        k = np.cumsum(new_bin)
+        km1 = np.maximum(k - 1, 1).astype(np.float64)
+        a = 2.0 / (9.0 * km1)
+        needed = km1 / (2 * c.kld_epsilon) * (1 - a + np.sqrt(a) * c.kld_z) ** 3
+        needed = np.where(k > 1, needed, 1.0)
+        n = np.arange(1, n_max + 1)
+        ok = np.nonzero(n >= np.maximum(needed, c.kld_n_min))[0]
+        return int(n[ok[0]]) if len(ok) else n_max
+
+    # ----------------------------------------------------------------------------------------- diffuse
+    def diffuse(self) -> None:
+        """Independent normal noise on x, y and θ of every particle."""
+        c = self.config
+        n = self.n
+        self.particles[:, 0] += self.rng.normal(0.0, c.diffuse_sigma_xy_m, n)
+        self.particles[:, 1] += self.rng.normal(0.0, c.diffuse_sigma_xy_m, n)
+        self.particles[:, 2] = wrap(self.particles[:, 2] + self.rng.normal(0.0, c.diffuse_sigma_theta_rad, n))
+
+    # -------------------------------------------------------------------------------------- one cycle
+    def step(self, odom_delta: tuple[float, float, float], mounts: np.ndarray, ranges_m: np.ndarray) -> Estimate:
+        """One cycle of the method: drift, update, estimate, resample, diffuse."""
+        self.drift(*odom_delta)
+        self.update(mounts, ranges_m)
+        est = self.estimate()
+        self.resample()
+        self.diffuse()
+        return est

@@ -1,0 +1,74 @@
+"""A synthetic robot for the localizer's unit tests: exact ray-cast sonar with noise on a small map.
+
+Not the simulator: it shares the localizer's own ray caster, so it tests the filter's mechanics
+(convergence, tracking, recovery), not its fit to real sonar physics.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from schemas.messages import Odometry, Sonar
+from schemas.prior_map import PriorMap
+from schemas.robot_model import RobotModel
+from services.localizer.raycast import cast_rays
+
+ROOM = PriorMap(
+    name="room",
+    outline=((0, 0), (8, 0), (8, 6), (0, 6)),
+    walls=(((3, 0), (3, 2.5)), ((5.5, 6), (5.5, 4), (7, 4))),
+    obstacles=(((1, 4), (2, 4), (2, 5), (1, 5)), ((5, 1.2), (6.5, 1.2), (6.5, 2), (5, 2))),
+)
+
+
+class SyntheticRobot:
+    """Drives a fixed loop in ROOM; reports odometry (with drift) and all 8 front sonars every step."""
+
+    def __init__(self, robot: RobotModel, seed: int, start: tuple[float, float, float] = (1.5, 1.5, 0.0)):
+        self.robot = robot
+        self.rng = np.random.default_rng(seed)
+        self.true = np.array(start, dtype=np.float64)
+        self.odom = np.zeros(3)
+        self.stamp_ns = 1_000_000_000
+        self.segments = ROOM.segments()
+
+    def step(self, v_mps: float, omega_radps: float, dt_s: float = 0.1) -> tuple[Odometry, Sonar]:
+        """Move, then report odometry (3 % scale error on turning) and noisy sonar ranges."""
+        for pose, scale in ((self.true, 1.0), (self.odom, 1.03)):
+            pose[2] += omega_radps * dt_s * scale
+            pose[0] += v_mps * dt_s * math.cos(pose[2])
+            pose[1] += v_mps * dt_s * math.sin(pose[2])
+        self.stamp_ns += int(dt_s * 1e9)
+        odom = Odometry(
+            stamp_ns=self.stamp_ns,
+            robot_id="r1",
+            x_m=float(self.odom[0]),
+            y_m=float(self.odom[1]),
+            theta_rad=float(self.odom[2]),
+            v_mps=v_mps,
+            omega_radps=omega_radps,
+        )
+        return odom, self.sonar()
+
+    def sonar(self) -> Sonar:
+        """All 8 front sonars from the true pose, σ = 2 cm noise."""
+        x, y, th = self.true
+        ranges = {}
+        for s in self.robot.front_sonars():
+            sx = x + math.cos(th) * s.x_m - math.sin(th) * s.y_m
+            sy = y + math.sin(th) * s.x_m + math.cos(th) * s.y_m
+            r = float(cast_rays(self.segments, np.array([sx]), np.array([sy]), np.array([th + s.heading_rad]),
+                                self.robot.sonar_max_range_m)[0])
+            ranges[s.index] = max(0.0, r + float(self.rng.normal(0, 0.02)))
+        return Sonar(stamp_ns=self.stamp_ns, robot_id="r1", ranges_m=ranges, max_range_m=self.robot.sonar_max_range_m)
+
+    def wander_command(self, sonar: Sonar) -> tuple[float, float]:
+        """Reactive wander: forward, turning away from the nearer side when something is close ahead."""
+        r = sonar.ranges_m
+        front = min(r[3], r[4])
+        left, right = min(r[1], r[2]), min(r[5], r[6])
+        if front < 0.7:
+            return 0.0, 0.8 if left > right else -0.8
+        return 0.4, 0.6 * (left - right) / max(left + right, 1e-6)
