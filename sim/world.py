@@ -55,6 +55,15 @@ class Bump(_Strict):
     sigma_m: float = Field(gt=0)
 
 
+class FloorMarker(_Strict):
+    """A painted disc on the floor (a tape mark or spot): a high-contrast feature at a known ground point."""
+
+    x_m: float
+    y_m: float
+    radius_m: float = Field(default=0.05, gt=0)
+    color_bgr: tuple[int, int, int] = (240, 240, 240)
+
+
 class Floor(_Strict):
     """The floor's look and shape."""
 
@@ -64,6 +73,7 @@ class Floor(_Strict):
     contrast: float = Field(default=25.0, ge=0)
     tile_m: float = Field(default=0.0, ge=0, description="tile grid spacing; 0 = no grid lines")
     bumps: tuple[Bump, ...] = ()
+    markers: tuple[FloorMarker, ...] = ()
 
 
 class Lighting(_Strict):
@@ -71,7 +81,9 @@ class Lighting(_Strict):
 
     ambient: float = Field(default=1.0, gt=0)
     flicker_amplitude: float = Field(default=0.03, ge=0, description="relative, per frame, random")
-    flicker_hz: float = Field(default=0.0, ge=0, description="0 = white flicker; >0 = sinusoidal mains flicker")
+    flicker_hz: float = Field(
+        default=0.0, ge=0, description="0 = white flicker; >0 = sinusoidal mains flicker"
+    )
     drift_amplitude: float = Field(default=0.08, ge=0, description="relative, slow sinusoid")
     drift_period_s: float = Field(default=120.0, gt=0)
     light_direction: Vec3 = (0.3, 0.2, -1.0)  # towards the floor; shadows fall along its x, y
@@ -101,6 +113,20 @@ class OdometryError(_Strict):
     slip_sigma: float = Field(default=0.01, ge=0, description="relative per-step wheel slip")
 
 
+class SonarBehaviour(_Strict):
+    """How a simulated robot's sonar ring fires and errs (see sim/sonar.py)."""
+
+    cycle_ms: float = Field(
+        default=40.0, gt=0, description="one transducer per array per cycle (ARCOS default)"
+    )
+    rays: int = Field(default=7, ge=1, le=31, description="rays sampled across the beam cone")
+    sigma_m: float = Field(default=0.01, ge=0, description="range noise, absolute part")
+    sigma_rel: float = Field(default=0.01, ge=0, description="range noise, relative part")
+    max_incidence_rad: float = Field(default=0.87, gt=0, description="beyond this a surface reflects away")
+    p_max_range: float = Field(default=0.02, ge=0, le=1, description="chance of a lost echo (max range)")
+    p_short: float = Field(default=0.005, ge=0, le=1, description="chance of a crosstalk (random short) echo")
+
+
 class RobotSpec(_Strict):
     """A robot in the world."""
 
@@ -110,6 +136,8 @@ class RobotSpec(_Strict):
     port: int = Field(default=8101, ge=1, le=65535)
     odometry_error: OdometryError = OdometryError()
     color_bgr: tuple[int, int, int] = (30, 40, 200)
+    watchdog_ms: int = Field(default=2000, ge=0, description="stop when no command for this long; 0 = off")
+    sonar: SonarBehaviour = SonarBehaviour()
 
 
 class CameraSpec(_Strict):
