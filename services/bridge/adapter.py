@@ -1,0 +1,254 @@
+"""The bridge service: `intercept service bridge --id r1 [--config FILE]`.
+
+Publishes Odometry on `robot/<id>/odom` and Sonar on `robot/<id>/sonar` from each SIP, stamped at receipt;
+drives the robot from `robot/<id>/cmd_vel`, stops it when commands stop, obeys `robot/<id>/estop` and
+`robot/all/estop`; raises ROBOT_FAULT / ROBOT_OK / ESTOP events. The serial/TCP link runs on its own thread
+(link.py) and hands everything to the worker thread, where the pure core (core.py) decides.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+from pydantic import Field
+
+from schemas.messages import EStop, EventKind, Odometry, Sonar, VelocityCommand
+from schemas.robot_model import robot_model
+from services.bridge import arcos, core
+from services.bridge.link import ArcosLink, Handshake, LinkSupervisor
+from services.bridge.sip import SipError, parse_config, parse_sip
+from services.runtime import ServiceContext, ServiceSettings
+
+SERVICE = "bridge"
+
+
+class Settings(ServiceSettings):
+    """Bridge settings; env overrides `INTERCEPT_BRIDGE_<FIELD>`."""
+
+    port: str = Field(
+        default="socket://127.0.0.1:8101",
+        description="pyserial URL or device: /dev/ttyUSB0, socket://host:port",
+    )
+    model: str = Field(
+        default="p3dx", description="robot parameter file: deploy/robots/<model>.yaml or a path"
+    )
+    robot_id: str | None = Field(default=None, description="defaults to the instance id")
+    baud: int = Field(default=9600, gt=0, description="serial devices only: the rate to connect at")
+    switch_baud: int | None = Field(
+        default=38400, description="HOSTBAUD to this rate if CONFIG allows; None: stay"
+    )
+    max_v_mps: float = Field(default=1.0, gt=0)
+    max_omega_radps: float = Field(default=math.radians(100), gt=0)
+    cmd_timeout_s: float = Field(
+        default=0.5, gt=0, description="stop the robot when no command for this long"
+    )
+    link_timeout_s: float = Field(default=2.0, gt=0, description="link lost when no SIP for this long")
+    drive: Literal["vel_rvel", "vel2"] = "vel_rvel"
+    hard_stop: bool = Field(
+        default=True, description="timeout/e-stop stops send ESTOP (no deceleration ramp)"
+    )
+    control_period_s: float = Field(default=0.02, gt=0)
+    config_timeout_s: float = Field(default=1.0, ge=0)
+    backoff_initial_s: float = Field(default=0.5, gt=0)
+    backoff_max_s: float = Field(default=5.0, gt=0)
+
+
+class Bridge:
+    """The worker-thread side of the bridge: everything here runs on the service's one worker thread."""
+
+    def __init__(self, ctx: ServiceContext, settings: Settings) -> None:
+        self.ctx = ctx
+        self.settings = settings
+        self.model = robot_model(settings.model)
+        self.robot_id = settings.robot_id or ctx.instance_id
+        self.source = settings.port
+        self.odom_pub = ctx.publisher(ctx.keys.odom(self.robot_id), Odometry)
+        self.sonar_pub = ctx.publisher(ctx.keys.sonar(self.robot_id), Sonar)
+        self.gate = core.CommandGate(
+            core.velocity_limits(self.model, settings.max_v_mps, settings.max_omega_radps),
+            timeout_ns=int(settings.cmd_timeout_s * 1e9),
+        )
+        self.schedule = core.CommandSchedule(self.model, mode=settings.drive, hard_stop=settings.hard_stop)
+        self.odometry = core.OdometryIntegrator(self.model)
+        self.watch = core.LinkWatch(timeout_ns=int(settings.link_timeout_s * 1e9))
+        self.connected = False
+        self.fault_raised = False
+        self.robot_estop = False
+        self.enable_pending = False
+        self.awaiting_first_sip = False
+        self.connect_text = ""
+        self.link = LinkSupervisor(
+            self._make_link,
+            on_connected=lambda hs: ctx.call_soon(lambda: self.on_connected(hs)),
+            on_packets=lambda p, t, d: ctx.call_soon(lambda: self.on_packets(p, t, d)),
+            on_lost=lambda reason: ctx.call_soon(lambda: self.on_lost(reason)),
+            on_connect_failed=lambda reason: ctx.call_soon(lambda: self.on_connect_failed(reason)),
+            backoff_s=(settings.backoff_initial_s, settings.backoff_max_s),
+        )
+
+    def _make_link(self) -> ArcosLink:
+        s = self.settings
+        return ArcosLink(s.port, baud=s.baud, switch_baud=s.switch_baud, config_timeout_s=s.config_timeout_s)
+
+    # ------------------------------------------------------------------ link events
+    def on_connected(self, hs: Handshake) -> None:
+        """A handshake completed."""
+        now = self.ctx.now_ns()
+        self.connected = True
+        self.watch.start(now)
+        self.schedule.reset()
+        self.odometry.rebase()
+        if hs.config is not None:
+            self.gate.set_limits(
+                core.velocity_limits(
+                    self.model, self.settings.max_v_mps, self.settings.max_omega_radps, hs.config
+                )
+            )
+        if hs.subclass != self.model.subclass:
+            self.ctx.log.warning(
+                "robot says it is a %r but the bridge uses the %r parameter file",
+                hs.subclass,
+                self.model.name,
+            )
+        config = "with CONFIG" if hs.config else "no CONFIG"
+        self.connect_text = (
+            f"connected to {hs.name} ({hs.robot_class} {hs.subclass}) on {self.source}, {config}"
+        )
+        self.awaiting_first_sip = True
+        self.ctx.log.info("%s; waiting for the first SIP", self.connect_text)
+
+    def on_packets(self, packets: list[arcos.Packet], received_ns: int, drops: list[str]) -> None:
+        """Packets from the link, received at `received_ns`."""
+        for reason in drops:
+            self.ctx.count_drop(self.source, reason)
+        if not self.connected:
+            return  # the link was declared lost: these are stale
+        for packet in packets:
+            if packet.ptype in arcos.SIP_TYPES:
+                self.on_sip(packet.data, received_ns)
+            elif packet.ptype == arcos.CONFIG_TYPE:
+                try:
+                    cfg = parse_config(packet.data)
+                except SipError as exc:
+                    self.ctx.count_drop(self.source, f"CONFIG: {exc}")
+                    continue
+                limits = core.velocity_limits(
+                    self.model, self.settings.max_v_mps, self.settings.max_omega_radps, cfg
+                )
+                self.gate.set_limits(limits)
+            elif packet.ptype in arcos.RESET_TYPES:
+                self.declare_lost(f"robot reset (packet type 0x{packet.ptype:02X})")
+                return
+
+    def on_sip(self, data: bytes, received_ns: int) -> None:
+        """One SIP: odometry and sonar out, stamped at receipt."""
+        try:
+            sip = parse_sip(data, self.model)
+        except SipError as exc:
+            self.ctx.count_drop(self.source, f"SIP: {exc}")
+            return
+        self.watch.sip(received_ns)
+        if self.awaiting_first_sip:  # the link is up once SIPs flow, not merely after the handshake
+            self.awaiting_first_sip = False
+            self.fault_raised = False
+            self.ctx.set_status("ok", self.connect_text)
+            self.ctx.event(EventKind.ROBOT_OK, self.connect_text, robot_id=self.robot_id)
+        pose = self.odometry.update(sip)
+        self.odom_pub.put(core.odometry_message(self.robot_id, received_ns, pose, sip))
+        sonar = core.sonar_message(self.robot_id, received_ns, sip, self.model.sonar_max_range_m)
+        if sonar is not None:
+            self.sonar_pub.put(sonar)
+        if sip.estop_pressed != self.robot_estop:
+            self.robot_estop = sip.estop_pressed
+            state = "pressed" if sip.estop_pressed else "released"
+            self.ctx.event(
+                EventKind.ESTOP,
+                f"robot {self.robot_id}: its own e-stop button {state}",
+                severity="alarm" if sip.estop_pressed else "info",
+                robot_id=self.robot_id,
+            )
+
+    def on_lost(self, reason: str) -> None:
+        """The link thread lost the robot (it is already reconnecting)."""
+        self.declare_lost(reason, tell_link=False)
+
+    def declare_lost(self, reason: str, tell_link: bool = True) -> None:
+        """Stop publishing, raise a fault (once per outage) and have the link reconnect."""
+        self.connected = False
+        if tell_link:
+            self.link.drop(reason)
+        if not self.fault_raised:
+            self.fault_raised = True
+            text = f"lost robot on {self.source}: {reason}; reconnecting"
+            self.ctx.set_status("fault", text)
+            self.ctx.event(EventKind.ROBOT_FAULT, text, severity="alarm", robot_id=self.robot_id)
+
+    def on_connect_failed(self, reason: str) -> None:
+        """A connection attempt failed (the link retries with backoff)."""
+        if not self.fault_raised:
+            self.fault_raised = True
+            self.ctx.set_status("fault", reason)
+            self.ctx.event(EventKind.ROBOT_FAULT, reason, severity="alarm", robot_id=self.robot_id)
+        else:
+            self.ctx.log.debug("connect failed: %s", reason)
+
+    # ------------------------------------------------------------------ bus inputs
+    def on_cmd_vel(self, msg: VelocityCommand, key: str) -> None:
+        """A velocity command; applied at the next tick (which runs at once)."""
+        if msg.robot_id != self.robot_id:
+            self.ctx.count_drop(
+                key, f"command for robot {msg.robot_id!r}, this bridge drives {self.robot_id!r}"
+            )
+            return
+        self.gate.command(msg.v_mps, msg.omega_radps, self.ctx.now_ns())
+        self.tick()
+
+    def on_estop(self, msg: EStop, key: str) -> None:
+        """An e-stop (engaged latches; engaged=false clears)."""
+        if msg.robot_id not in ("*", self.robot_id):
+            self.ctx.count_drop(key, f"e-stop for robot {msg.robot_id!r}")
+            return
+        if not self.gate.estop(msg.engaged, msg.source):
+            return
+        if msg.engaged:
+            text = f"e-stop engaged by {msg.source}" + (f": {msg.reason}" if msg.reason else "")
+            self.ctx.event(EventKind.ESTOP, text, severity="alarm", robot_id=self.robot_id)
+        else:
+            self.enable_pending = True
+            self.ctx.event(EventKind.ESTOP, f"e-stop cleared by {msg.source}", robot_id=self.robot_id)
+        self.tick()
+
+    # ------------------------------------------------------------------ control
+    def tick(self) -> None:
+        """The control tick: link watch, then the packets the schedule says to send."""
+        now = self.ctx.now_ns()
+        if not self.connected:
+            return
+        if self.watch.lost(now):
+            self.declare_lost(f"no SIP for {self.settings.link_timeout_s:.1f} s")
+            return
+        packets = self.schedule.tick(self.gate.setpoint(now), now)
+        if self.enable_pending:
+            packets.insert(0, arcos.com_int(arcos.ENABLE, 1))
+            self.enable_pending = False
+        if packets:
+            self.link.send(packets)
+
+    def stop(self) -> None:
+        """Service stopping: zero velocity, then ENABLE 0 + CLOSE via the link's clean close."""
+        if self.connected:
+            self.link.send([arcos.com_int(arcos.VEL, 0), arcos.com_int(arcos.RVEL, 0)])
+        self.link.stop()
+
+
+def start(ctx: ServiceContext, settings: Settings) -> None:
+    """Wire the bridge: subscriptions, the control timer, the link thread."""
+    bridge = Bridge(ctx, settings)
+    ctx.subscribe(ctx.keys.cmd_vel(bridge.robot_id), VelocityCommand, bridge.on_cmd_vel)
+    for key in ctx.keys.estop_listen(bridge.robot_id):
+        ctx.subscribe(key, EStop, bridge.on_estop)
+    ctx.every(settings.control_period_s, bridge.tick)
+    ctx.on_stop(bridge.stop)
+    ctx.log.info("bridge for robot %s (%s) on %s", bridge.robot_id, bridge.model.name, settings.port)
+    bridge.link.start()
