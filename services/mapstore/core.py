@@ -1,0 +1,228 @@
+"""The mapping store's core: ingest → durable samples → per-camera tables → lookups, coverage, fusion.
+
+No bus, no clock: time comes from the messages. Every accepted sample is committed to the SampleStore before
+`ingest` returns it, so whatever the caller acknowledges (publishes) is already durable.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from schemas.messages import Coverage, Detections, LookupReply, LookupRequest, PoseEstimate
+from services.mapstore.ingest import Candidate, IngestConfig, Pairer
+from services.mapstore.storage import SampleRow, SampleStore
+from services.mapstore.table import Answer, CameraTable, TableConfig
+
+
+@dataclass(frozen=True)
+class CoreConfig:
+    """Everything the core needs besides the sample file."""
+
+    ingest: IngestConfig = field(default_factory=IngestConfig)
+    table: TableConfig = field(default_factory=TableConfig)
+    cameras: tuple[str, ...] = ()  # served cameras; empty = any
+    max_cameras: int = 32  # a table costs ~20 MB at 640 x 480: refuse unbounded growth from stray ids
+
+
+@dataclass(frozen=True)
+class Sighting:
+    """A camera's view of one ground point (from `MapStore.locate`)."""
+
+    cam_id: str
+    pixel: tuple[float, float]
+    uncertainty_px: float
+    method: str
+
+
+class MapStore:
+    """All cameras' tables over one sample file."""
+
+    def __init__(self, store: SampleStore, cfg: CoreConfig = CoreConfig()) -> None:
+        self.store, self.cfg = store, cfg
+        self.pairer = Pairer(cfg.ingest)
+        self.tables: dict[str, CameraTable] = {}
+        self.rejected: Counter[str] = Counter()
+        self.accepted = 0
+
+    # ------------------------------------------------------------------------------------ start-up
+    def load(self) -> int:
+        """Rebuild every table from the sample file (memory: one chunk plus the fixed tables); returns samples."""
+        for cam, (w, h) in self.store.cameras().items():
+            self.tables.setdefault(cam, CameraTable(cam, w, h, self.cfg.table))
+        n = 0
+        for cams, arr in self.store.iter_chunks():
+            for cam, row in zip(cams, arr, strict=True):
+                t = self.tables.get(cam)
+                if t is None:
+                    continue
+                t.add(int(row[0]), row[1], row[2], row[3], row[4], row[5])
+                n += 1
+        for t in self.tables.values():
+            t.refit()
+        self.accepted = n
+        return n
+
+    # ------------------------------------------------------------------------------------ ingest
+    def rejections(self) -> Counter[str]:
+        """Rejected samples by reason (pairing gates and table gates)."""
+        return self.pairer.rejected + self.rejected
+
+    def _table_for(self, c: Candidate) -> CameraTable | None:
+        t = self.tables.get(c.cam_id)
+        if t is None:
+            if self.cfg.cameras and c.cam_id not in self.cfg.cameras:
+                self.rejected["unknown_camera"] += 1
+                return None
+            if len(self.tables) >= self.cfg.max_cameras:
+                self.rejected["too_many_cameras"] += 1
+                return None
+            t = CameraTable(c.cam_id, c.width, c.height, self.cfg.table)
+            self.tables[c.cam_id] = t
+            self.store.set_camera(c.cam_id, c.width, c.height)
+        elif (t.width, t.height) != (c.width, c.height):
+            self.rejected["image_size_changed"] += 1
+            return None
+        return t
+
+    def ingest(self, messages: Iterable[Detections | PoseEstimate]) -> list[SampleRow]:
+        """Take a batch of messages; returns the accepted samples, ALL committed in one transaction."""
+        cands: list[Candidate] = []
+        for msg in messages:
+            if isinstance(msg, PoseEstimate):
+                cands.extend(self.pairer.on_pose(msg))
+            elif isinstance(msg, Detections):
+                if self.cfg.cameras and msg.cam_id not in self.cfg.cameras:
+                    self.rejected["unknown_camera"] += 1
+                    continue
+                cands.extend(self.pairer.on_detections(msg))
+        return self.commit(cands)
+
+    def flush(self) -> list[SampleRow]:
+        """Resolve detections still waiting for a later pose, and commit what passes."""
+        return self.commit(self.pairer.flush())
+
+    def commit(self, cands: Sequence[Candidate]) -> list[SampleRow]:
+        """Store candidates durably and add them to their tables."""
+        rows: list[SampleRow] = []
+        tables: list[CameraTable] = []
+        for c in cands:
+            t = self._table_for(c)
+            if t is None:
+                continue
+            gx, gy = t.shift(c.u, c.v, c.robot_x, c.robot_y, c.radius_m)
+            if not all(math.isfinite(a) for a in (c.robot_x, c.robot_y, gx, gy)):
+                self.rejected["non_finite_pose"] += 1
+                continue
+            rows.append(
+                SampleRow(
+                    c.cam_id,
+                    c.robot_id,
+                    c.u,
+                    c.v,
+                    c.robot_x,
+                    c.robot_y,
+                    c.radius_m,
+                    gx,
+                    gy,
+                    c.stamp_ns,
+                    c.pose_stamp_ns,
+                    c.pose_confidence,
+                    c.blob_confidence,
+                )
+            )
+            tables.append(t)
+        stored = self.store.append(rows)
+        for r, t in zip(stored, tables, strict=True):
+            t.add(r.sample_id, r.u, r.v, r.robot_x, r.robot_y, r.radius_m)
+        self.accepted += len(stored)
+        return stored
+
+    def refit_due(self) -> list[str]:
+        """Refit the tables that gathered enough new samples; returns their camera ids."""
+        done = []
+        for cam, t in self.tables.items():
+            if t.refit_due():
+                t.refit()
+                done.append(cam)
+        return done
+
+    # ------------------------------------------------------------------------------------ lookups
+    def pixel_to_ground(self, cam_id: str, u: float, v: float, method: str = "default") -> Answer:
+        """Pixel of a camera → ground point; unknown for an unknown camera or outside coverage."""
+        t = self.tables.get(cam_id)
+        if t is None:
+            return Answer(False, None, None, method, f"no table for camera {cam_id!r}")
+        return t.pixel_to_ground(u, v, method)
+
+    def ground_to_pixel(self, cam_id: str, x: float, y: float, method: str = "default") -> Answer:
+        """Ground point → pixel of a camera where the robot would appear."""
+        t = self.tables.get(cam_id)
+        if t is None:
+            return Answer(False, None, None, method, f"no table for camera {cam_id!r}")
+        return t.ground_to_pixel(x, y, method)
+
+    def lookup(self, req: LookupRequest) -> LookupReply:
+        """Answer a bus lookup request."""
+        a = (self.pixel_to_ground if req.direction == "pixel_to_ground" else self.ground_to_pixel)(
+            req.cam_id, req.point[0], req.point[1], req.method
+        )
+        return LookupReply(
+            stamp_ns=req.stamp_ns,
+            cam_id=req.cam_id,
+            direction=req.direction,
+            query=req.point,
+            known=a.known,
+            point=a.point,
+            uncertainty=a.uncertainty,
+            method=a.method,
+            reason=a.reason,
+        )
+
+    def locate(self, x: float, y: float) -> list[Sighting]:
+        """Which cameras see a ground point, and at which pixel."""
+        out = []
+        for cam, t in sorted(self.tables.items()):
+            a = t.ground_to_pixel(x, y)
+            if a.known and a.point is not None:
+                out.append(Sighting(cam, a.point, float(a.uncertainty or 0.0), a.method))
+        return out
+
+    def fuse(self, observations: dict[str, tuple[float, float]]) -> Answer:
+        """One target seen by several cameras (cam → pixel) → one ground point, inverse-variance weighted."""
+        answers = [self.pixel_to_ground(cam, u, v) for cam, (u, v) in sorted(observations.items())]
+        return fuse_answers([a for a in answers if a.known])
+
+    # ------------------------------------------------------------------------------------ coverage
+    def coverage(self, cam_id: str, stamp_ns: int) -> Coverage | None:
+        """A camera's coverage message (None for an unknown camera)."""
+        t = self.tables.get(cam_id)
+        if t is None:
+            return None
+        cols, rows, q = t.coverage_grid()
+        return Coverage(
+            stamp_ns=stamp_ns,
+            cam_id=cam_id,
+            width=t.width,
+            height=t.height,
+            cell_px=t.cfg.coverage_cell_px,
+            cols=cols,
+            rows=rows,
+            quality=tuple(float(a) for a in q),
+            samples=t.samples,
+            covered_frac=float(np.mean(q > 0)),
+        )
+
+
+def fuse_answers(answers: Sequence[Answer]) -> Answer:
+    """Inverse-variance weighted mean of ground answers: x = Σ x_i/σ_i² / Σ 1/σ_i², σ = (Σ 1/σ_i²)^-1/2."""
+    if not answers:
+        return Answer(False, None, None, "fused", "no camera answers for this target")
+    w = np.array([1.0 / max(a.uncertainty or 1e-3, 1e-3) ** 2 for a in answers])
+    p = np.array([a.point for a in answers])
+    x, y = (w[:, None] * p).sum(axis=0) / w.sum()
+    return Answer(True, (float(x), float(y)), float(1.0 / math.sqrt(w.sum())), "fused")

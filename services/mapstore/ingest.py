@@ -1,0 +1,188 @@
+"""Ingest: pair each camera's robot sighting with the localizer's pose at the same stamp, and gate it.
+
+A detection is paired with the robot's poses around its `stamp_ns`: linear interpolation between the poses
+just before and after when both are within `max_skew_ns`, else the nearest one within `max_skew_ns`. A
+detection waits (bounded) until a pose at or after its stamp has arrived, so late poses still pair.
+
+Gates (each rejection is counted by reason, nothing rejected is stored): the sighting is marked `confident`;
+contact pixel and pose are finite; the pixel lies inside the image; the pose (both poses, when interpolating)
+is `converged`; a pose lies within the skew; the robot is one this store serves.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from collections import Counter, deque
+from dataclasses import dataclass, field
+
+from schemas.messages import Detections, PoseEstimate
+
+
+@dataclass(frozen=True)
+class IngestConfig:
+    """Pairing and gating settings."""
+
+    max_skew_ns: int = 60_000_000
+    pose_buffer: int = 64  # poses kept per robot
+    pending_max: int = 256  # detections waiting for a later pose, over all cameras
+    robot_radius_m: dict[str, float] = field(default_factory=dict)  # robot id -> footprint radius
+    default_radius_m: float = 0.25
+    robots: tuple[str, ...] = ()  # robots served; empty = any robot that publishes a pose
+
+
+@dataclass(frozen=True, slots=True)
+class Candidate:
+    """A paired, gated (pixel, robot centre) observation, not yet stored."""
+
+    cam_id: str
+    robot_id: str
+    u: float
+    v: float
+    robot_x: float
+    robot_y: float
+    radius_m: float
+    stamp_ns: int
+    pose_stamp_ns: int
+    pose_confidence: float
+    blob_confidence: float
+    width: int
+    height: int
+
+
+class Pairer:
+    """Pairs Detections with PoseEstimates by stamp. Pure: time comes only from the messages."""
+
+    def __init__(self, cfg: IngestConfig) -> None:
+        self.cfg = cfg
+        self.poses: dict[str, deque[PoseEstimate]] = {}
+        self.pending: deque[tuple[Detections, str]] = deque()
+        self.rejected: Counter[str] = Counter()
+        self.no_sighting = 0
+
+    def _reject(self, reason: str) -> None:
+        self.rejected[reason] += 1
+
+    def on_pose(self, pose: PoseEstimate) -> list[Candidate]:
+        """Take a pose; returns the candidates of waiting detections it resolves."""
+        if not all(math.isfinite(a) for a in (pose.x_m, pose.y_m, pose.theta_rad)):
+            self._reject("non_finite_pose")
+            return []
+        if self.cfg.robots and pose.robot_id not in self.cfg.robots:
+            self._reject("unknown_robot")
+            return []
+        buf = self.poses.setdefault(pose.robot_id, deque(maxlen=self.cfg.pose_buffer))
+        if not buf or pose.stamp_ns >= buf[-1].stamp_ns:
+            buf.append(pose)
+        else:  # out of order: keep the buffer sorted
+            items = list(buf)
+            bisect.insort(items, pose, key=lambda p: p.stamp_ns)
+            buf.clear()
+            buf.extend(items[-self.cfg.pose_buffer :])
+        out: list[Candidate] = []
+        keep: deque[tuple[Detections, str]] = deque()
+        for det, robot in self.pending:
+            if robot == pose.robot_id and det.stamp_ns <= pose.stamp_ns:
+                c = self._resolve(det, robot)
+                if c is not None:
+                    out.append(c)
+            else:
+                keep.append((det, robot))
+        self.pending = keep
+        return out
+
+    def on_detections(self, det: Detections) -> list[Candidate]:
+        """Take one frame's detections; returns a candidate now, or none (waiting, no sighting, rejected)."""
+        s = det.robot
+        if s is None:
+            self.no_sighting += 1
+            return []
+        if not s.confident:
+            self._reject("blob_not_confident")
+            return []
+        u, v = s.contact
+        if not (math.isfinite(u) and math.isfinite(v)):
+            self._reject("non_finite_pixel")
+            return []
+        if not (0 <= u <= det.width - 1 and 0 <= v <= det.height - 1):
+            self._reject("pixel_outside_image")
+            return []
+        robot = s.robot_id
+        if robot is None:
+            known = self.cfg.robots or tuple(self.poses)
+            if len(known) != 1:
+                self._reject("robot_ambiguous")
+                return []
+            robot = known[0]
+        if self.cfg.robots and robot not in self.cfg.robots:
+            self._reject("unknown_robot")
+            return []
+        buf = self.poses.get(robot)
+        if buf and buf[-1].stamp_ns >= det.stamp_ns:
+            c = self._resolve(det, robot)
+            return [] if c is None else [c]
+        self.pending.append((det, robot))
+        out: list[Candidate] = []
+        while len(self.pending) > self.cfg.pending_max:
+            old, r = self.pending.popleft()
+            c = self._resolve(old, r)
+            if c is not None:
+                out.append(c)
+        return out
+
+    def flush(self) -> list[Candidate]:
+        """Resolve every waiting detection with the poses at hand (e.g. at shutdown or when poses stop)."""
+        out = [c for det, r in self.pending if (c := self._resolve(det, r)) is not None]
+        self.pending.clear()
+        return out
+
+    def _resolve(self, det: Detections, robot: str) -> Candidate | None:
+        buf = self.poses.get(robot)
+        if not buf:
+            self._reject("no_pose_within_skew")
+            return None
+        stamps = [p.stamp_ns for p in buf]
+        i = bisect.bisect_left(stamps, det.stamp_ns)
+        before = buf[i - 1] if i > 0 else None
+        after = buf[i] if i < len(buf) else None
+        skew = self.cfg.max_skew_ns
+        ok_b = before is not None and det.stamp_ns - before.stamp_ns <= skew
+        ok_a = after is not None and after.stamp_ns - det.stamp_ns <= skew
+        if ok_a and after.stamp_ns == det.stamp_ns:
+            poses = (after,)
+        elif ok_a and ok_b:
+            poses = (before, after)
+        elif ok_a or ok_b:
+            poses = (after,) if ok_a else (before,)
+        else:
+            self._reject("no_pose_within_skew")
+            return None
+        if not all(p.converged for p in poses):
+            self._reject("pose_not_converged")
+            return None
+        if len(poses) == 2:
+            a, b = poses
+            w = (det.stamp_ns - a.stamp_ns) / (b.stamp_ns - a.stamp_ns)
+            x = a.x_m + w * (b.x_m - a.x_m)
+            y = a.y_m + w * (b.y_m - a.y_m)
+            conf = min(a.confidence, b.confidence)
+            pose_stamp = a.stamp_ns if w < 0.5 else b.stamp_ns
+        else:
+            x, y, conf, pose_stamp = poses[0].x_m, poses[0].y_m, poses[0].confidence, poses[0].stamp_ns
+        s = det.robot
+        assert s is not None
+        return Candidate(
+            cam_id=det.cam_id,
+            robot_id=robot,
+            u=float(s.contact[0]),
+            v=float(s.contact[1]),
+            robot_x=float(x),
+            robot_y=float(y),
+            radius_m=self.cfg.robot_radius_m.get(robot, self.cfg.default_radius_m),
+            stamp_ns=det.stamp_ns,
+            pose_stamp_ns=pose_stamp,
+            pose_confidence=float(conf),
+            blob_confidence=float(s.confidence),
+            width=det.width,
+            height=det.height,
+        )

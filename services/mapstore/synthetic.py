@@ -1,0 +1,106 @@
+"""A known camera over a flat floor, for tests and the benchmark: truth to measure the tables against.
+
+Uses the simulator's camera description (`sim.world.CameraSpec`) and OpenCV's projection with distortion.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from sim.world import CameraSpec
+
+
+def demo_camera(cam_id: str = "cam0", position_m=(-0.8, -0.8, 3.0), look_at_m=(4.0, 3.0, 0.0)) -> CameraSpec:
+    """A 640 x 480 camera with noticeable barrel distortion, high in a corner of an 8 m x 6 m room."""
+    return CameraSpec(
+        id=cam_id,
+        fx=430.0,
+        fy=430.0,
+        distortion=(-0.30, 0.10, 0.001, -0.001, -0.015),
+        position_m=position_m,
+        look_at_m=look_at_m,
+    )
+
+
+def project(cam: CameraSpec, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World points (N x 3, metres) → (N x 2 pixels, N bool in front of the camera and inside the image)."""
+    r, t = cam.world_to_camera()
+    pc = xyz @ r.T + t
+    rvec, _ = cv2.Rodrigues(r)
+    uv, _ = cv2.projectPoints(xyz.astype(np.float64), rvec, t, cam.camera_matrix(), np.array(cam.distortion))
+    uv = uv.reshape(-1, 2)
+    # Points far off-axis fold back under strong distortion; accept only a sane field of view.
+    k = cam.camera_matrix()
+    xn = pc[:, 0] / np.maximum(pc[:, 2], 1e-9)
+    yn = pc[:, 1] / np.maximum(pc[:, 2], 1e-9)
+    fov_ok = (np.abs(xn) < 1.1 * cam.width / 2 / k[0, 0]) & (np.abs(yn) < 1.1 * cam.height / 2 / k[1, 1])
+    ok = (pc[:, 2] > 0.1) & fov_ok & (uv[:, 0] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] >= 0)
+    ok &= uv[:, 1] < cam.height
+    return uv, ok
+
+
+def pixel_to_floor(cam: CameraSpec, uv: np.ndarray) -> np.ndarray:
+    """True floor point (z = 0) seen by each pixel (N x 2 → N x 2 metres; NaN above the horizon)."""
+    r, t = cam.world_to_camera()
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+    n = cv2.undistortPoints(
+        uv.reshape(-1, 1, 2).astype(np.float64), cam.camera_matrix(), np.array(cam.distortion), criteria=crit
+    ).reshape(-1, 2)
+    rays = np.column_stack([n, np.ones(len(n))]) @ r  # camera → world directions (R^T d)
+    eye = -r.T @ t
+    s = -eye[2] / rays[:, 2]
+    out = eye[:2] + s[:, None] * rays[:, :2]
+    out[s <= 0] = np.nan
+    return out
+
+
+def contact_pixels(cam: CameraSpec, centres: np.ndarray, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Each robot footprint's lowest image point (largest v) and whether all of the footprint is in view."""
+    ang = np.linspace(0, 2 * np.pi, 90, endpoint=False)
+    ring = np.column_stack([np.cos(ang), np.sin(ang)]) * radius_m
+    pts = (centres[:, None, :] + ring[None, :, :]).reshape(-1, 2)
+    uv, ok = project(cam, np.column_stack([pts, np.zeros(len(pts))]))
+    uv = uv.reshape(len(centres), len(ang), 2)
+    ok = ok.reshape(len(centres), len(ang)).all(axis=1)
+    best = np.argmax(uv[:, :, 1], axis=1)
+    return uv[np.arange(len(centres)), best], ok
+
+
+def wander(
+    n: int,
+    dt_s: float = 1 / 15,
+    speed_mps: float = 0.35,
+    bounds=(0.3, 7.7, 0.3, 5.7),
+    seed: int = 0,
+) -> np.ndarray:
+    """A smooth random wander of N robot centres (N x 2, metres), turning back at the room's bounds."""
+    rng = np.random.default_rng(seed)
+    x0, x1, y0, y1 = bounds
+    p = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
+    th = rng.uniform(0, 2 * np.pi)
+    out = np.empty((n, 2))
+    for i in range(n):
+        th += rng.normal(0, 0.25)
+        q = p + speed_mps * dt_s * np.array([np.cos(th), np.sin(th)])
+        if not (x0 < q[0] < x1 and y0 < q[1] < y1):
+            th = np.arctan2((y0 + y1) / 2 - p[1], (x0 + x1) / 2 - p[0]) + rng.normal(0, 0.5)
+            q = p + speed_mps * dt_s * np.array([np.cos(th), np.sin(th)])
+        p = q
+        out[i] = p
+    return out
+
+
+def floor_pixels(
+    cam: CameraSpec, step_px: int = 8, bounds=(0.3, 7.7, 0.3, 5.7)
+) -> tuple[np.ndarray, np.ndarray]:
+    """A grid of pixels that see the floor inside `bounds`, with their true floor points."""
+    us, vs = np.meshgrid(
+        np.arange(step_px / 2, cam.width, step_px), np.arange(step_px / 2, cam.height, step_px)
+    )
+    uv = np.column_stack([us.ravel(), vs.ravel()])
+    xy = pixel_to_floor(cam, uv)
+    x0, x1, y0, y1 = bounds
+    ok = np.isfinite(xy).all(axis=1)
+    ok[ok] = (xy[ok, 0] > x0) & (xy[ok, 0] < x1) & (xy[ok, 1] > y0) & (xy[ok, 1] < y1)
+    return uv[ok], xy[ok]

@@ -1,0 +1,289 @@
+"""One camera's table: the bucket grid, a bounded reservoir of raw samples, the fitted model, the choice.
+
+`refit` is the method's learning step:
+1. estimate the near-edge direction n̂ from a fit of (pixel → robot centre shifted with the previous n̂);
+2. shift every sample: ground = centre + radius · n̂(pixel);
+3. hold out every fifth sample (by id), fit both tables on the rest, and measure both on the held-out ones;
+4. pick the default method by held-out median error; refit the fitted table on everything.
+
+Memory is fixed per camera: the bucket grid (~68 B per bucket), the reservoir (`reservoir_max` samples,
+48 B each) and the fitted grids (< 1 MB). The raw samples beyond the reservoir stay on disk only.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from services.mapstore.buckets import BucketGrid
+from services.mapstore.direction import DirectionField
+from services.mapstore.fitted import FitConfig, FittedModel, fit_model, sigma_grid
+
+METHODS = ("buckets", "fitted")
+
+
+@dataclass(frozen=True)
+class TableConfig:
+    """Per-camera table settings."""
+
+    bucket_px: int = 1
+    bucket_radius_px: float = 20.0  # the published method's averaging radius
+    reservoir_max: int = 20_000
+    refit_growth: float = 0.1  # refit when samples grew by this fraction since the last fit …
+    refit_min_new: int = 25  # … and at least this many are new …
+    refit_max_new: int = 5_000  # … or when this many are new, whatever the growth
+    fit: FitConfig = FitConfig()
+    coverage_cell_px: int = 20
+    coverage_sigma_bad_m: float = 0.15  # quality 0 at this 1-sigma error
+
+
+class Answer(NamedTuple):
+    """A lookup's result; `known` False means outside what the table covers (point is None)."""
+
+    known: bool
+    point: tuple[float, float] | None
+    uncertainty: float | None
+    method: str
+    reason: str = ""
+
+
+def _mix64(x: int) -> int:
+    """splitmix64: a deterministic hash of a sample id (reservoir slots, held-out split)."""
+    x = (x + 0x9E3779B97F4A7C15) & 0xFFFFFFFFFFFFFFFF
+    x = ((x ^ (x >> 30)) * 0xBF58476D1CE4E5B9) & 0xFFFFFFFFFFFFFFFF
+    x = ((x ^ (x >> 27)) * 0x94D049BB133111EB) & 0xFFFFFFFFFFFFFFFF
+    return x ^ (x >> 31)
+
+
+class CameraTable:
+    """A camera's pixel ↔ ground table."""
+
+    def __init__(self, cam_id: str, width: int, height: int, cfg: TableConfig = TableConfig()) -> None:
+        self.cam_id, self.width, self.height, self.cfg = cam_id, width, height, cfg
+        self.buckets = BucketGrid(width, height, cfg.bucket_px, cfg.bucket_radius_px)
+        self.direction = DirectionField(width, height)
+        k = cfg.reservoir_max
+        self._res = np.zeros((k, 5))  # u, v, centre x, centre y, radius
+        self._res_id = np.zeros(k, dtype=np.int64)
+        self._res_n = 0
+        self.samples = 0
+        self.fitted: FittedModel | None = None
+        self.bucket_sigma: np.ndarray | None = None
+        self.default_method = "buckets"
+        self.heldout: dict[str, float | int | str] = {}
+        self._fit_at = 0
+
+    # ------------------------------------------------------------------------------------ samples
+    def shift(
+        self, u: float, v: float, centre_x: float, centre_y: float, radius_m: float
+    ) -> tuple[float, float]:
+        """The ground point the contact pixel sees: the centre moved `radius_m` along n̂ (towards the camera)."""
+        nx, ny = self.direction.at(u, v)
+        return centre_x + radius_m * nx, centre_y + radius_m * ny
+
+    def add(
+        self, sample_id: int, u: float, v: float, centre_x: float, centre_y: float, radius_m: float
+    ) -> None:
+        """Add one stored sample: to its bucket and (reservoir sampling, Algorithm R) to the fitting set."""
+        self.buckets.add(u, v, centre_x, centre_y, radius_m)
+        self.samples += 1
+        row = (u, v, centre_x, centre_y, radius_m)
+        if self._res_n < self.cfg.reservoir_max:
+            self._res[self._res_n] = row
+            self._res_id[self._res_n] = sample_id
+            self._res_n += 1
+        else:
+            j = _mix64(sample_id) % self.samples
+            if j < self.cfg.reservoir_max:
+                self._res[j] = row
+                self._res_id[j] = sample_id
+
+    def reservoir(self) -> tuple[np.ndarray, np.ndarray]:
+        """The fitting set: (N x 5 of u, v, centre x, centre y, radius; N ids)."""
+        return self._res[: self._res_n], self._res_id[: self._res_n]
+
+    def refit_due(self) -> bool:
+        """Whether enough new samples arrived since the last fit."""
+        new = self.samples - self._fit_at
+        if self.samples < self.cfg.fit.min_samples or new <= 0:
+            return False
+        if self._fit_at == 0:
+            return True
+        return new >= self.cfg.refit_max_new or (
+            new >= self.cfg.refit_min_new and new >= self.cfg.refit_growth * self._fit_at
+        )
+
+    # ------------------------------------------------------------------------------------ learning
+    def refit(self) -> None:
+        """Re-learn n̂, both tables' held-out errors, the default method and the fitted table."""
+        data, ids = self.reservoir()
+        self._fit_at = self.samples
+        if len(data) < self.cfg.fit.min_samples:
+            return
+        uv, centres, radii = data[:, :2], data[:, 2:4], data[:, 4]
+        W, H, cfg = self.width, self.height, self.cfg
+        try:
+            for _ in range(1 if self.direction.known else 3):
+                ground = centres + radii[:, None] * self.direction.at_many(uv)
+                m = fit_model(uv, ground, W, H, cfg.fit, forward_only=True)
+                self.direction.estimate(m.raw_many)
+        except ValueError as e:
+            self.heldout = {"error": str(e)}
+            return
+        ground = centres + radii[:, None] * self.direction.at_many(uv)
+        self.buckets.set_direction(self.direction)
+
+        test = np.array([_mix64(int(i)) % 5 == 0 for i in ids], dtype=bool)
+        train = ~test
+        stats: dict[str, float | int | str] = {"samples": int(self.samples), "fit_set": int(len(uv))}
+        fitted_err = bucket_err = None
+        if test.sum() >= 20 and train.sum() >= cfg.fit.min_samples:
+            try:
+                m_tr = fit_model(uv[train], ground[train], W, H, cfg.fit)
+                g_f, _ = m_tr.pixel_to_ground_many(uv[test])
+                fitted_err = np.hypot(*(g_f - ground[test]).T)
+            except ValueError:
+                fitted_err = None
+            b_tr = BucketGrid.from_samples(
+                W,
+                H,
+                uv[train],
+                centres[train],
+                radii[train],
+                self.direction,
+                cfg.bucket_px,
+                cfg.bucket_radius_px,
+            )
+            g_b, _ = b_tr.lookup_many(uv[test])
+            bucket_err = np.hypot(*(g_b - ground[test]).T)
+        try:
+            self.fitted = fit_model(uv, ground, W, H, cfg.fit)
+        except ValueError as e:
+            self.fitted = None
+            stats["fit_error"] = str(e)
+        uv_te = uv[test]
+        if bucket_err is not None:
+            self.bucket_sigma = sigma_grid(uv_te, bucket_err, W, H, cfg.fit)
+            stats.update(_summary("buckets", bucket_err))
+        if fitted_err is not None and self.fitted is not None:
+            self.fitted.sigma = sigma_grid(uv_te, fitted_err, W, H, cfg.fit)
+            stats.update(_summary("fitted", fitted_err))
+        self.default_method = _choose(fitted_err, bucket_err, self.fitted is not None)
+        stats["default"] = self.default_method
+        self.heldout = stats
+
+    # ------------------------------------------------------------------------------------ lookups
+    def _method(self, method: str) -> str:
+        return self.default_method if method == "default" else method
+
+    def pixel_to_ground(self, u: float, v: float, method: str = "default") -> Answer:
+        """Pixel → ground (metres) with a 1-sigma uncertainty (metres); unknown outside the covered area."""
+        m = self._method(method)
+        if not (math.isfinite(u) and math.isfinite(v)):
+            return Answer(False, None, None, m, "non-finite pixel")
+        if not (0 <= u <= self.width - 1 and 0 <= v <= self.height - 1):
+            return Answer(False, None, None, m, "pixel outside the image")
+        if not self.direction.known:
+            return Answer(False, None, None, m, f"table not learned yet ({self.samples} samples)")
+        if m == "fitted":
+            if self.fitted is None:
+                return Answer(False, None, None, m, "no fitted table")
+            r = self.fitted.pixel_to_ground(u, v)
+            if r is None:
+                return Answer(False, None, None, m, "outside the covered area")
+            return Answer(True, (r[0], r[1]), r[2], m)
+        if m == "buckets":
+            b = self.buckets.lookup(u, v)
+            if b is None:
+                return Answer(False, None, None, m, f"no bucket within {self.cfg.bucket_radius_px:g} px")
+            return Answer(True, (b[0], b[1]), self._bucket_sigma(u, v), m)
+        return Answer(False, None, None, m, f"unknown method {method!r}")
+
+    def _bucket_sigma(self, u: float, v: float) -> float:
+        s = self.bucket_sigma
+        if s is None:
+            return self.cfg.fit.inlier_floor_m
+        k = self.cfg.fit.sigma_cell_px
+        return float(s[min(int(v) // k, s.shape[0] - 1), min(int(u) // k, s.shape[1] - 1)])
+
+    def pixel_to_ground_many(self, uv: np.ndarray, method: str = "default") -> tuple[np.ndarray, np.ndarray]:
+        """N pixels → (N x 2 ground, NaN where unknown; N sigmas)."""
+        m = self._method(method)
+        if not self.direction.known or (m == "fitted" and self.fitted is None):
+            return np.full((len(uv), 2), np.nan), np.full(len(uv), np.nan)
+        if m == "fitted":
+            return self.fitted.pixel_to_ground_many(uv)
+        g, n = self.buckets.lookup_many(uv)
+        s = np.array([self._bucket_sigma(float(a), float(b)) for a, b in uv]) if len(uv) else np.zeros(0)
+        return g, np.where(n > 0, s, np.nan)
+
+    def ground_to_pixel(self, x: float, y: float, method: str = "default") -> Answer:
+        """Ground (metres) → the pixel where the robot's contact point would appear, 1-sigma in pixels."""
+        m = self._method(method)
+        if not (math.isfinite(x) and math.isfinite(y)):
+            return Answer(False, None, None, m, "non-finite ground point")
+        if not self.direction.known:
+            return Answer(False, None, None, m, f"table not learned yet ({self.samples} samples)")
+        if m == "fitted":
+            if self.fitted is None:
+                return Answer(False, None, None, m, "no fitted table")
+            r = self.fitted.ground_to_pixel(x, y)
+        elif m == "buckets":
+            b = self.buckets.ground_to_pixel(x, y)
+            r = None if b is None else (b[0], b[1], self.cfg.bucket_radius_px / 2)
+        else:
+            return Answer(False, None, None, m, f"unknown method {method!r}")
+        if r is None:
+            return Answer(False, None, None, m, "outside the covered area")
+        return Answer(True, (r[0], r[1]), r[2], m)
+
+    # ------------------------------------------------------------------------------------ coverage
+    def coverage_grid(self) -> tuple[int, int, np.ndarray]:
+        """(cols, rows, quality row-major) on the coarse cell grid, for the default method."""
+        k = self.cfg.coverage_cell_px
+        cols, rows = (self.width + k - 1) // k, (self.height + k - 1) // k
+        us = np.minimum((np.arange(cols) + 0.5) * k, self.width - 1)
+        vs = np.minimum((np.arange(rows) + 0.5) * k, self.height - 1)
+        uu, vv = np.meshgrid(us, vs)
+        g, s = self.pixel_to_ground_many(np.column_stack([uu.ravel(), vv.ravel()]))
+        known = np.isfinite(g).all(axis=1)
+        q = np.zeros(len(g))
+        q[known] = np.clip(1.0 - s[known] / self.cfg.coverage_sigma_bad_m, 0.05, 1.0)
+        return cols, rows, q
+
+    def memory_bytes(self) -> int:
+        """Bytes held by this table's arrays (fixed by image size and `reservoir_max`)."""
+        n = self.buckets.memory_bytes() + self._res.nbytes + self._res_id.nbytes + self.direction.n.nbytes
+        if self.fitted is not None:
+            f = self.fitted
+            for grid in (f.forward_res, f.inverse_res):
+                if grid is not None:
+                    n += grid.values.nbytes
+            n += f.mask.nbytes + f.sigma.nbytes
+        return n
+
+
+def _summary(name: str, err: np.ndarray) -> dict[str, float | int]:
+    ok = np.isfinite(err)
+    if not ok.any():
+        return {f"{name}_heldout_answered": 0}
+    return {
+        f"{name}_heldout_median_m": float(np.median(err[ok])),
+        f"{name}_heldout_p95_m": float(np.percentile(err[ok], 95)),
+        f"{name}_heldout_answered": float(ok.mean()),
+    }
+
+
+def _choose(fitted_err: np.ndarray | None, bucket_err: np.ndarray | None, have_fitted: bool) -> str:
+    """The default method: lower held-out median error on the held-out samples both answered."""
+    if not have_fitted:
+        return "buckets"
+    if fitted_err is None or bucket_err is None:
+        return "fitted"
+    both = np.isfinite(fitted_err) & np.isfinite(bucket_err)
+    if both.sum() < 10:
+        return "fitted"
+    return "fitted" if np.median(fitted_err[both]) <= np.median(bucket_err[both]) else "buckets"
