@@ -138,6 +138,10 @@ class Keys:
         """Simulator ground truth, e.g. `truth("robot", "r1")`."""
         return self._k("sim", "truth", *(_chunk(p, "truth key part") for p in parts))
 
+    def bench(self, name: str) -> str:
+        """Scratch keys of `intercept bench bus`."""
+        return self._k("bench", _chunk(name, "bench key"))
+
     def everything(self) -> str:
         """All keys under the prefix."""
         return self._k("**")

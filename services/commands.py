@@ -95,11 +95,16 @@ def _parser() -> argparse.ArgumentParser:
 def run_cli(argv: list[str]) -> int:
     """Parse `argv` and run the chosen sub-command."""
     args = _parser().parse_args(argv)
+    from services.runtime.bus import BusError
     from services.runtime.service import configure_logging
 
     configure_logging(args.log_level)
     handler = _COMMANDS[args.command]
-    return handler(args)
+    try:
+        return handler(args)
+    except BusError as exc:
+        print(f"intercept {args.command}: {exc}", file=sys.stderr)
+        return 1
 
 
 def _up(args: argparse.Namespace) -> int:

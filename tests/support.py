@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import socket
 import sys
 import time
 from collections.abc import Callable
@@ -12,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from services.runtime import BusConfig
+from services.runtime.net import free_tcp_port, wait_for_port
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = REPO.parent / "shared" / "data"
@@ -19,9 +19,7 @@ SHARED_DATA = REPO.parent / "shared" / "data"
 
 def free_port_number() -> int:
     """A TCP port on 127.0.0.1 that was free a moment ago."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    return free_tcp_port()
 
 
 def wait_for(
@@ -38,9 +36,7 @@ def wait_for(
 
 
 def _port_open(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.settimeout(0.2)
-        return s.connect_ex(("127.0.0.1", port)) == 0
+    return wait_for_port(port, 0.0)
 
 
 def child_env(endpoint: str, extra: dict[str, str] | None = None) -> dict[str, str]:

@@ -1,0 +1,113 @@
+"""`intercept up`: starts a manifest, restarts a crashed process, and Ctrl-C leaves nothing behind."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import yaml
+
+from services.runtime import Bus, BusConfig
+from services.runtime.launcher import load_manifest
+from tests.support import REPO, free_port_number, intercept_argv, wait_for
+
+
+def _descendants(pid: int) -> set[int]:
+    children: dict[int, list[int]] = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+        except OSError:
+            continue
+        ppid = int(stat.rsplit(")", 1)[1].split()[1])
+        children.setdefault(ppid, []).append(int(entry.name))
+    found, todo = set(), [pid]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            if child not in found:
+                found.add(child)
+                todo.append(child)
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    stat = Path(f"/proc/{pid}/stat")
+    return stat.exists() and stat.read_text().rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def _write_manifest(tmp_path: Path, port: int) -> Path:
+    manifest = {
+        "name": "test-up",
+        "bus": {"connect": [f"tcp/127.0.0.1:{port}"]},
+        "processes": [
+            {"name": "router", "run": ["router", "--listen", f"tcp/127.0.0.1:{port}"]},
+            {
+                "name": "relay",
+                "service": "tests.runtime.relay_adapter",
+                "id": "up1",
+                "config": {"in_robot": "x"},
+            },
+        ],
+    }
+    path = tmp_path / "manifest.yaml"
+    path.write_text(yaml.safe_dump(manifest))
+    return path
+
+
+def test_up_restarts_a_killed_service_and_ctrl_c_leaves_no_process_behind(tmp_path):
+    port = free_port_number()
+    manifest = _write_manifest(tmp_path, port)
+    log = open(tmp_path / "up.log", "wb")  # noqa: SIM115 - closed below
+    up = subprocess.Popen(intercept_argv("up", str(manifest)), cwd=REPO, stdout=log, stderr=subprocess.STDOUT)
+    try:
+        bus = Bus(BusConfig(zenoh_connect=[f"tcp/127.0.0.1:{port}"]), open_timeout_s=15)
+        try:
+            alive_key = bus.keys.alive("relay", "up1")
+            wait_for(lambda: bus.alive(alive_key, 0.5), 20.0, "the relay to come up", interval_s=0.2)
+            h = _latest_pid(bus)
+            os.kill(h, signal.SIGKILL)
+            wait_for(
+                lambda: _latest_pid(bus) not in (None, h), 20.0, "the relay to be restarted", interval_s=0.2
+            )
+        finally:
+            bus.close()
+        procs = _descendants(up.pid)
+        assert len(procs) >= 2
+        t0 = time.monotonic()
+        up.send_signal(signal.SIGINT)
+        up.wait(timeout=10)
+        assert time.monotonic() - t0 < 5.0
+        wait_for(lambda: not any(_alive(p) for p in procs), 2.0, "every child to be gone")
+    finally:
+        if up.poll() is None:
+            up.kill()
+        log.close()
+    text = (tmp_path / "up.log").read_text()
+    assert "restarting" in text and "all stopped" in text
+
+
+def _latest_pid(bus: Bus) -> int | None:
+    from schemas.messages import Health
+
+    got: list[Health] = []
+    sub = bus.subscribe(bus.keys.health("relay", "up1"), Health, lambda m, _k: got.append(m))
+    deadline = time.monotonic() + 5
+    while not got and time.monotonic() < deadline:
+        time.sleep(0.05)
+    sub.undeclare()
+    return got[-1].pid if got else None
+
+
+def test_the_shipped_manifests_are_valid():
+    for path in (REPO / "deploy").glob("*.yaml"):
+        manifest = load_manifest(path)
+        assert manifest.processes, path
