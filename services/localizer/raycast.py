@@ -85,7 +85,8 @@ def cast_rays(
     batch = max(1, _MAX_PAIRS_PER_BATCH // n_seg)
     for start in range(0, px.size, batch):
         sl = slice(start, start + batch)
-        dx, dy = np.cos(th[sl]), np.sin(th[sl])
+        th32 = th[sl].astype(np.float32)
+        dx, dy = np.cos(th32).astype(np.float64), np.sin(th32).astype(np.float64)
         rays = np.stack([np.ones_like(dx), px[sl], py[sl], dx, dy, px[sl] * dy - py[sl] * dx]).astype(np.float32)
         prod = factors @ rays  # (3·S, rays): t numerators, u numerators, denominators
         t, u, inv_den = prod[:n_seg], prod[n_seg : 2 * n_seg], prod[2 * n_seg :]
@@ -220,7 +221,7 @@ class TableCaster:
         bounds: tuple[float, float, float, float],
         max_range_m: float,
         res_m: float = 0.05,
-        n_theta: int = 180,
+        n_theta: int = 256,
         cone_rad: float = 0.0,
         cache_dir: str | Path | None = None,
     ):
@@ -230,6 +231,7 @@ class TableCaster:
         self._flat = self.table.reshape(-1)
         self._inv_res = 1.0 / res_m
         self._theta_scale = n_theta / (2 * math.pi)
+        self._theta_mask = n_theta - 1 if n_theta & (n_theta - 1) == 0 else 0
 
     @property
     def nbytes(self) -> int:
@@ -239,7 +241,15 @@ class TableCaster:
     def cast(self, x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray) -> np.ndarray:
         """Ranges in metres from the nearest table cell and θ bin (positions off the grid are clamped)."""
         s = self.spec
-        ix = np.clip(np.rint((x_m - s.x0_m) * self._inv_res), 0, s.nx - 1).astype(np.intp)
-        iy = np.clip(np.rint((y_m - s.y0_m) * self._inv_res), 0, s.ny - 1).astype(np.intp)
-        k = np.rint(heading_rad * self._theta_scale).astype(np.intp) % s.n_theta
-        return self._flat[(ix * s.ny + iy) * s.n_theta + k] * 0.001
+        fx = (x_m - s.x0_m) * self._inv_res + 0.5
+        fy = (y_m - s.y0_m) * self._inv_res + 0.5
+        np.clip(fx, 0, s.nx - 1, out=fx)
+        np.clip(fy, 0, s.ny - 1, out=fy)
+        # A multiple of 2π large enough to make every heading positive, so truncation is floor.
+        k = (heading_rad * self._theta_scale + (0.5 + 64 * s.n_theta)).astype(np.intp)
+        if self._theta_mask:
+            np.bitwise_and(k, self._theta_mask, out=k)  # n_theta a power of two: far cheaper than %
+        else:
+            np.remainder(k, s.n_theta, out=k)
+        idx = fx.astype(np.intp) * (s.ny * s.n_theta) + fy.astype(np.intp) * s.n_theta + k
+        return self._flat[idx] * np.float32(0.001)
