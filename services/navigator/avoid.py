@@ -1,0 +1,133 @@
+"""Avoid Obstacles: the always-active reactive layer, from the front sonars.
+
+Each fresh front-sonar reading is turned into points in the robot frame (the beam axis and the two cone
+edges at the measured range). The free gap ahead is the distance from the front bumper to the nearest point
+inside the robot's swept corridor. Forward speed is capped to what can still stop short of it at the robot's
+deceleration, allowing for the command latency: v²/(2a) + v·t ≤ gap − stop_gap. Close points beside the
+corridor push the heading away from them; when the way ahead is shut, the robot either stops (and the
+planner replans) or, in reactive wandering, turns toward the more open side.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from schemas.messages import Sonar
+from schemas.robot_model import RobotModel
+
+
+@dataclass(frozen=True)
+class AvoidConfig:
+    """Avoidance tuning, metres and seconds."""
+
+    stop_gap_m: float = 0.15  # free distance ahead of the bumper at which forward motion stops
+    corridor_margin_m: float = 0.06  # added to half the body width on each side
+    latency_s: float = 0.25  # command-to-motion delay the stopping distance allows for
+    influence_m: float = 0.35  # points closer than this to the body steer the robot away
+    steer_gain_radps: float = 0.8  # turn rate at zero distance from the body
+    max_age_s: float = 0.6  # readings older than this are forgotten
+    blocked_gap_m: float = 0.3  # below this gap ahead the way counts as shut
+
+
+@dataclass(frozen=True)
+class AvoidResult:
+    """What avoidance made of a desired command."""
+
+    v_mps: float
+    omega_radps: float
+    gap_m: float  # free distance ahead of the bumper (inf when nothing seen)
+    limiting: bool  # avoidance changed the command noticeably
+    blocked: bool  # the way ahead is shut
+
+
+class SonarPicture:
+    """The latest reading of each front sonar, kept until it is `max_age_s` old."""
+
+    def __init__(self, robot: RobotModel, config: AvoidConfig) -> None:
+        self.robot = robot
+        self.config = config
+        self._units = {s.index: s for s in robot.front_sonars()}
+        self._ranges: dict[int, tuple[float, int]] = {}
+        self.max_range_m = robot.sonar_max_range_m
+
+    def update(self, sonar: Sonar) -> None:
+        """Take the new readings of one SIP."""
+        self.max_range_m = sonar.max_range_m
+        for index, range_m in sonar.ranges_m.items():
+            if index in self._units:
+                self._ranges[index] = (range_m, sonar.stamp_ns)
+
+    def fresh(self, stamp_ns: int) -> dict[int, float]:
+        """Sonar index -> range of readings no older than `max_age_s` at `stamp_ns`."""
+        horizon = int(self.config.max_age_s * 1e9)
+        return {i: r for i, (r, t) in self._ranges.items() if stamp_ns - t <= horizon}
+
+    def points(self, stamp_ns: int) -> np.ndarray:
+        """(N, 2) obstacle points in the robot frame (x forward, y left), metres; max-range readings omitted."""
+        half_cone = 0.5 * self.robot.sonar_cone_rad
+        pts = []
+        for i, r in self.fresh(stamp_ns).items():
+            if r >= 0.98 * self.max_range_m or r < self.robot.sonar_min_range_m * 0.5:
+                continue
+            u = self._units[i]
+            for h in (u.heading_rad - half_cone, u.heading_rad, u.heading_rad + half_cone):
+                pts.append((u.x_m + r * math.cos(h), u.y_m + r * math.sin(h)))
+        return np.asarray(pts, dtype=np.float64).reshape(-1, 2)
+
+
+def avoid(
+    v_mps: float,
+    omega_radps: float,
+    points_robot: np.ndarray,
+    robot: RobotModel,
+    config: AvoidConfig,
+    turn_when_blocked: bool,
+) -> AvoidResult:
+    """Filter a desired (v, ω) through the obstacle points seen in the robot frame."""
+    half_w = 0.5 * robot.width_m + config.corridor_margin_m
+    gap = math.inf
+    steer = 0.0
+    if len(points_robot):
+        x, y = points_robot[:, 0], points_robot[:, 1]
+        ahead = (x > 0) & (np.abs(y) <= half_w)
+        if ahead.any():
+            gap = float(np.min(x[ahead] - robot.length_front_m))
+        # Distance of each point from the body's outline (a rectangle), for steering away.
+        dx = np.maximum(np.maximum(x - robot.length_front_m, -robot.length_rear_m - x), 0.0)
+        dy = np.maximum(np.abs(y) - 0.5 * robot.width_m, 0.0)
+        d = np.hypot(dx, dy)
+        near = (d < config.influence_m) & (x > 0)
+        if near.any():
+            push = (1.0 - d[near] / config.influence_m) * -np.sign(y[near] + 1e-9)
+            steer = config.steer_gain_radps * float(push[np.argmax(np.abs(push))])
+    a = robot.trans_decel_mps2
+    room = max(0.0, gap - config.stop_gap_m)
+    v_cap = -a * config.latency_s + math.sqrt((a * config.latency_s) ** 2 + 2 * a * room)
+    blocked = gap < config.blocked_gap_m
+    v, w = v_mps, omega_radps
+    if v > v_cap:
+        v = v_cap
+    if v_mps > 0.02:
+        w = omega_radps + steer  # only while trying to drive: a turn in place is left alone
+    if blocked and turn_when_blocked and v_mps > 0:
+        left = points_robot[:, 1] > 0 if len(points_robot) else np.zeros(0, bool)
+        left_room = _min_norm(points_robot[left]) if len(points_robot) else math.inf
+        right_room = _min_norm(points_robot[~left]) if len(points_robot) else math.inf
+        v = 0.0
+        w = math.copysign(robot.cruise_rot_vel_radps, 1.0 if left_room >= right_room else -1.0)
+    limiting = (v < v_mps - 0.05) or abs(w - omega_radps) > 0.1
+    return AvoidResult(v_mps=v, omega_radps=w, gap_m=gap, limiting=limiting, blocked=blocked)
+
+
+def _min_norm(points: np.ndarray) -> float:
+    return float(np.min(np.hypot(points[:, 0], points[:, 1]))) if len(points) else math.inf
+
+
+def to_world(points_robot: np.ndarray, pose: tuple[float, float, float]) -> np.ndarray:
+    """Robot-frame points (N, 2) to the map frame at pose (x m, y m, θ rad)."""
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    x, y = points_robot[:, 0], points_robot[:, 1]
+    return np.stack([pose[0] + c * x - s * y, pose[1] + s * x + c * y], axis=1)

@@ -1,0 +1,538 @@
+"""The navigator's core: targets → goals → plans → velocity commands, one robot, no bus and no clock.
+
+Inputs are bus messages (pose, sonar, odometry, e-stop, targets, coverage) and lookup replies; time is
+taken from their stamps. Each `step(stamp_ns)` runs the FSM (see fsm.py) once and returns the command, the
+published state and any events. Targets become goals in two halves: `on_target` returns the lookup request
+the adapter must ask the mapping store, and `on_lookup_reply` consumes the answer (or its absence).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from schemas.messages import (
+    EStop,
+    EventKind,
+    Goal,
+    LookupReply,
+    LookupRequest,
+    NavigatorState,
+    NavMode,
+    Odometry,
+    PoseEstimate,
+    Sonar,
+    Target,
+    VelocityCommand,
+)
+from schemas.prior_map import PriorMap
+from schemas.robot_model import RobotModel
+from services.navigator.avoid import AvoidConfig, SonarPicture, avoid, to_world
+from services.navigator.fsm import reported_mode, select_behaviour
+from services.navigator.grid import OccupancyGrid, rasterize
+from services.navigator.planner import PlannerConfig, path_length_m, plan
+from services.navigator.pursuit import Limits, PursuitConfig, VelocityLimiter, pursue
+from services.navigator.wander import (
+    ExplorationMemory,
+    FrontierExplorer,
+    RandomWalk,
+    RandomWalkConfig,
+    WanderConfig,
+)
+
+WanderMode = Literal["explore", "random", "off"]
+
+
+@dataclass(frozen=True)
+class NavigatorConfig:
+    """Navigator tuning; every field has a default that runs."""
+
+    robot_id: str = "r1"
+    grid_resolution_m: float = 0.1
+    inflation_margin_m: float = 0.1  # added to the robot radius
+    goal_tolerance_m: float = 0.3
+    wander: WanderMode = "explore"
+    progress_m: float = 0.15  # remaining distance must shrink by this much ...
+    blocked_s: float = 3.0  # ... within this long, or the plan counts as blocked
+    avoid_blocked_s: float = 1.5  # the way ahead shut this long also counts as blocked
+    max_replans: int = 5  # blocked replans per goal before it is aborted
+    stale_s: float = 1.0  # no sonar or pose this long: stop
+    clutter_range_m: float = 1.5  # sonar hits this close that the map does not explain are clutter ...
+    clutter_memory_s: float = 20.0  # ... remembered this long for replanning
+    stall_backoff_s: float = 1.0  # after a wheel stall, reverse slowly this long
+    seed: int = 0
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    pursuit: PursuitConfig = field(default_factory=PursuitConfig)
+    avoid: AvoidConfig = field(default_factory=AvoidConfig)
+    explore: WanderConfig = field(default_factory=WanderConfig)
+    random_walk: RandomWalkConfig = field(default_factory=RandomWalkConfig)
+
+
+@dataclass(frozen=True)
+class NavEvent:
+    """An event for the adapter to publish (fields as in schemas.messages.Event)."""
+
+    kind: EventKind
+    text: str
+    severity: Literal["info", "warning", "alarm"] = "info"
+    cam_id: str | None = None
+    target_id: str | None = None
+    track_id: int | None = None
+    pixel: tuple[float, float] | None = None
+    ground: tuple[float, float] | None = None
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """One control step's output."""
+
+    command: VelocityCommand
+    state: NavigatorState
+    events: list[NavEvent]
+
+
+@dataclass
+class _ActiveGoal:
+    goal: Goal
+    track_id: int | None
+    path: list[tuple[float, float]] | None = None
+    replan: bool = True
+    replans: int = 0
+    best_remaining_m: float = math.inf
+    progress_ns: int = 0
+
+
+class NavigatorCore:
+    """One robot's navigator: Avoid Obstacles, Wander and Approach Goal over a prior map."""
+
+    def __init__(self, prior_map: PriorMap, robot: RobotModel, config: NavigatorConfig | None = None) -> None:
+        self.config = config = config or NavigatorConfig()
+        self.robot = robot
+        self.prior_map = prior_map
+        self.grid: OccupancyGrid = rasterize(
+            prior_map, config.grid_resolution_m, robot.radius_m + config.inflation_margin_m
+        )
+        self.limits = Limits.from_robot(robot)
+        self.limiter = VelocityLimiter(self.limits)
+        self.sonar = SonarPicture(robot, config.avoid)
+        self.memory = ExplorationMemory(self.grid, config.explore)
+        self.explorer = FrontierExplorer(self.grid, self.memory, config.explore, config.planner)
+        self.random_walk = RandomWalk(
+            config.random_walk, config.seed, self.limits.v_mps, self.limits.omega_radps
+        )
+        self.pose: tuple[float, float, float] | None = None
+        self.localized = False
+        self.estop_engaged = False
+        self.estop_button = False
+        self.stalled = False
+        self._now_ns = 0
+        self._pose_ns: int | None = None
+        self._sonar_ns: int | None = None
+        self._goal: _ActiveGoal | None = None
+        self._pending: dict[str, Target] = {}
+        self._events: list[NavEvent] = []
+        self._clutter: list[tuple[int, np.ndarray]] = []
+        self._blocked_since_ns: int | None = None
+        self._backoff_until_ns = 0
+        self._wander_cell: tuple[int, int] | None = None
+        self._wander_path: list[tuple[float, float]] | None = None
+        self._wander_ns = 0
+        self._wander_best = math.inf
+        self._wander_progress_ns = 0
+        self._wander_visits = 0
+        self.ever_visited = np.zeros_like(self.memory.visits, dtype=bool)
+        self.stall_count = 0
+
+    # ------------------------------------------------------------------------------------------ inputs
+
+    def _seen(self, stamp_ns: int) -> None:
+        self._now_ns = max(self._now_ns, stamp_ns)
+
+    def on_pose(self, msg: PoseEstimate) -> None:
+        """The localizer's estimate; marks the floor under a converged pose as visited."""
+        if msg.robot_id != self.config.robot_id:
+            return
+        self._seen(msg.stamp_ns)
+        self.pose = (msg.x_m, msg.y_m, msg.theta_rad)
+        self._pose_ns = msg.stamp_ns
+        self.localized = msg.converged
+        if self.localized:
+            self.memory.mark_visited((msg.x_m, msg.y_m))
+            self.ever_visited |= self.memory.visits > 0
+
+    def on_sonar(self, msg: Sonar) -> None:
+        """New sonar readings; while localized, unmapped close hits are remembered as clutter."""
+        if msg.robot_id != self.config.robot_id:
+            return
+        self._seen(msg.stamp_ns)
+        self._sonar_ns = msg.stamp_ns
+        self.sonar.update(msg)
+        if self.localized and self.pose is not None:
+            pts = []
+            for i, r in msg.ranges_m.items():
+                unit = self.sonar._units.get(i)
+                if unit is None or r >= min(self.config.clutter_range_m, 0.98 * msg.max_range_m):
+                    continue
+                pts.append(
+                    (unit.x_m + r * math.cos(unit.heading_rad), unit.y_m + r * math.sin(unit.heading_rad))
+                )
+            if pts:
+                world = to_world(np.asarray(pts), self.pose)
+                unexplained = self.grid.clearance_at(world) > 0.15
+                if unexplained.any():
+                    self._clutter.append((msg.stamp_ns, world[unexplained]))
+
+    def on_odom(self, msg: Odometry) -> None:
+        """Odometry: wheel stalls and the robot's own e-stop button."""
+        if msg.robot_id != self.config.robot_id:
+            return
+        self._seen(msg.stamp_ns)
+        stalled = msg.left_stall or msg.right_stall
+        if stalled and not self.stalled:
+            self.stall_count += 1
+            self._backoff_until_ns = msg.stamp_ns + int(self.config.stall_backoff_s * 1e9)
+            self._mark_blocked(msg.stamp_ns)
+        self.stalled = stalled
+        self.estop_button = msg.estop_pressed
+
+    def on_estop(self, msg: EStop) -> None:
+        """E-stop engaged/released for this robot or all robots; engaging aborts the goal."""
+        if msg.robot_id not in ("*", self.config.robot_id):
+            return
+        self._seen(msg.stamp_ns)
+        if msg.engaged and not self.estop_engaged and self._goal is not None:
+            self._abort(f"e-stop engaged by {msg.source}" + (f": {msg.reason}" if msg.reason else ""))
+        self.estop_engaged = msg.engaged
+
+    def on_target(self, msg: Target) -> LookupRequest | None:
+        """A target: returns the pixel→ground lookup to ask (None for a cancel or another robot's target)."""
+        if msg.robot_id is not None and msg.robot_id != self.config.robot_id:
+            return None
+        self._seen(msg.stamp_ns)
+        if msg.cancel:
+            self._pending.pop(msg.target_id, None)
+            if self._goal is not None and (
+                self._goal.goal.target_id == msg.target_id or self._same_track(msg)
+            ):
+                self._abort(f"cancelled by {msg.source.value}")
+            return None
+        self._pending[msg.target_id] = msg
+        return LookupRequest(
+            stamp_ns=msg.stamp_ns, cam_id=msg.cam_id, direction="pixel_to_ground", point=msg.pixel
+        )
+
+    def on_lookup_reply(self, target: Target, reply: LookupReply | None, failure: str = "") -> None:
+        """The mapping store's answer for a target (None when it did not answer; `failure` says why)."""
+        if self._pending.pop(target.target_id, None) is None:
+            return  # cancelled meanwhile
+        update = self._goal is not None and (
+            self._same_track(target) or self._goal.goal.target_id == target.target_id
+        )
+        if reply is None or not reply.known or reply.point is None:
+            if update:
+                return  # a moving target's one bad lookup: keep going to its last known place
+            why = failure or "no answer from the mapping store"
+            if reply is not None and not reply.known:
+                why = reply.reason or f"camera {target.cam_id}'s table does not cover pixel {target.pixel}"
+            self._reject(target, why)
+            return
+        x, y = reply.point
+        if not self.grid.is_traversable(np.array([[x, y]]))[0]:
+            snapped = self.grid.nearest_traversable((x, y), self.config.planner.snap_m)
+            if snapped is None:
+                if not update:
+                    self._reject(
+                        target,
+                        f"ground point ({x:.2f}, {y:.2f}) m is not reachable free floor",
+                        ground=(x, y),
+                    )
+                return
+            x, y = snapped
+        goal = Goal(
+            target_id=target.target_id,
+            cam_id=target.cam_id,
+            pixel=target.pixel,
+            x_m=x,
+            y_m=y,
+            uncertainty_m=reply.uncertainty or 0.0,
+            method=reply.method or "default",
+        )
+        if update and self._goal is not None:
+            self._goal.goal = goal
+            self._goal.replan = True
+            self._goal.best_remaining_m = math.inf
+            return
+        if self.localized and self.pose is not None and self._plan_to(goal) is None:
+            self._reject(target, f"no path from the robot to ({x:.2f}, {y:.2f}) m", ground=(x, y))
+            return
+        if self._goal is not None:
+            self._abort(f"superseded by target {target.target_id}")
+        self._goal = _ActiveGoal(goal=goal, track_id=target.track_id, progress_ns=self._now_ns)
+        text = f"goal ({x:.2f}, {y:.2f}) m from camera {target.cam_id} pixel {target.pixel}"
+        if not self.localized:
+            text += "; waiting for the localizer to converge"
+        self._events.append(
+            NavEvent(
+                EventKind.GOAL_ACCEPTED,
+                text,
+                cam_id=target.cam_id,
+                target_id=target.target_id,
+                track_id=target.track_id,
+                pixel=target.pixel,
+                ground=(x, y),
+            )
+        )
+
+    def on_table_answer(self, xy: tuple[float, float], answered: bool) -> None:
+        """A ground→pixel lookup for an exploration probe point: did any camera's table answer it?"""
+        self.memory.record_table(xy, answered)
+
+    def table_probes(self, max_n: int) -> list[tuple[float, float]]:
+        """Ground points worth asking the cameras' tables about (visited, not yet asked)."""
+        return self.memory.probe_points(max_n)
+
+    @property
+    def goal(self) -> Goal | None:
+        """The current goal."""
+        return None if self._goal is None else self._goal.goal
+
+    # ------------------------------------------------------------------------------------------ step
+
+    def step(self, stamp_ns: int) -> StepResult:
+        """Run the FSM once at `stamp_ns` (sensor time); returns the command, state and new events."""
+        self._seen(stamp_ns)
+        now = self._now_ns
+        fresh = (
+            self._sonar_ns is not None
+            and now - self._sonar_ns <= self.config.stale_s * 1e9
+            and self._pose_ns is not None
+            and now - self._pose_ns <= self.config.stale_s * 1e9
+        )
+        wander_on = self.config.wander != "off"
+        behaviour = select_behaviour(
+            self.estop_engaged or self.estop_button, self._goal is not None, self.localized, wander_on, fresh
+        )
+        path: list[tuple[float, float]] = []
+        avoiding = False
+        if behaviour in (NavMode.ESTOP, NavMode.IDLE) or self.pose is None:
+            self.limiter.reset(now)
+            v, w = 0.0, 0.0
+        else:
+            if behaviour is NavMode.APPROACH:
+                v, w, path = self._approach(now)
+                if self._goal is None:  # reached or aborted this step
+                    behaviour = NavMode.WANDER if wander_on else NavMode.IDLE
+            if behaviour is NavMode.WANDER:
+                v, w, path = self._wander(now)
+            elif behaviour is NavMode.IDLE:
+                v, w = 0.0, 0.0
+            result = avoid(
+                v, w, self.sonar.points(now), self.robot, self.config.avoid, turn_when_blocked=False
+            )
+            avoiding = result.limiting
+            self._track_blocked(now, result.blocked and v > 0.05)
+            v, w = result.v_mps, result.omega_radps
+            if now < self._backoff_until_ns:
+                v, w = -0.1, 0.0
+            v, w = self.limiter.limit(v, w, now)
+        mode = reported_mode(behaviour, avoiding)
+        command = VelocityCommand(stamp_ns=now, robot_id=self.config.robot_id, v_mps=v, omega_radps=w)
+        remaining = None
+        if self.pose is not None and path:
+            remaining = path_length_m([self.pose[:2], *path[1:]]) if len(path) > 1 else 0.0
+        state = NavigatorState(
+            stamp_ns=now,
+            robot_id=self.config.robot_id,
+            mode=mode,
+            goal=self.goal,
+            path=tuple((round(x, 3), round(y, 3)) for x, y in path[:200]),
+            remaining_m=remaining,
+            localized=self.localized,
+            explored_frac=self.explored_frac(),
+        )
+        events, self._events = self._events, []
+        return StepResult(command=command, state=state, events=events)
+
+    def explored_frac(self) -> float:
+        """Fraction of the coverable floor the robot has ever visited."""
+        n = int(self.memory.coverable.sum())
+        return float((self.ever_visited & self.memory.coverable).sum() / n) if n else 0.0
+
+    # ------------------------------------------------------------------------------------------ approach
+
+    def _approach(self, now: int) -> tuple[float, float, list[tuple[float, float]]]:
+        g = self._goal
+        assert g is not None and self.pose is not None
+        x, y, _ = self.pose
+        if math.hypot(g.goal.x_m - x, g.goal.y_m - y) <= self.config.goal_tolerance_m:
+            self._goal = None
+            self._events.append(
+                NavEvent(
+                    EventKind.GOAL_REACHED,
+                    f"reached ({g.goal.x_m:.2f}, {g.goal.y_m:.2f}) m",
+                    cam_id=g.goal.cam_id,
+                    target_id=g.goal.target_id,
+                    track_id=g.track_id,
+                    pixel=g.goal.pixel,
+                    ground=(g.goal.x_m, g.goal.y_m),
+                )
+            )
+            return 0.0, 0.0, []
+        if g.replan or g.path is None:
+            g.path = self._plan_to(g.goal)
+            g.replan = False
+            g.progress_ns = now
+            g.best_remaining_m = math.inf
+            if g.path is None:
+                g.replans += 1
+                if g.replans > self.config.max_replans:
+                    self._abort(f"no path to ({g.goal.x_m:.2f}, {g.goal.y_m:.2f}) m")
+                else:
+                    g.replan = True
+                return 0.0, 0.0, []
+        path = np.asarray(g.path)
+        v, w = pursue(self.pose, path, self.limits, self.config.pursuit)
+        remaining = path_length_m([self.pose[:2], *g.path[1:]])
+        if remaining < g.best_remaining_m - self.config.progress_m:
+            g.best_remaining_m = remaining
+            g.progress_ns = now
+        elif now - g.progress_ns > self.config.blocked_s * 1e9:
+            self._mark_blocked(now)
+        return v, w, g.path
+
+    def _plan_to(self, goal: Goal) -> list[tuple[float, float]] | None:
+        assert self.pose is not None
+        grid = self._grid_with_clutter()
+        start = (self.pose[0], self.pose[1])
+        path = plan(grid, start, (goal.x_m, goal.y_m), self.config.planner)
+        if path is None and grid is not self.grid:
+            path = plan(self.grid, start, (goal.x_m, goal.y_m), self.config.planner)
+        if path is not None:
+            path[0] = start
+        return path
+
+    def _grid_with_clutter(self) -> OccupancyGrid:
+        horizon = self._now_ns - int(self.config.clutter_memory_s * 1e9)
+        self._clutter = [(t, p) for t, p in self._clutter if t >= horizon]
+        if not self._clutter:
+            return self.grid
+        return self.grid.with_obstacles(np.concatenate([p for _, p in self._clutter]))
+
+    def _mark_blocked(self, now: int) -> None:
+        """No progress, the way shut or a stall: replan the goal with the clutter seen, or choose again."""
+        self._blocked_since_ns = None
+        if self._goal is not None:
+            self._goal.replans += 1
+            if self._goal.replans > self.config.max_replans:
+                self._abort("blocked: no progress after replanning")
+            else:
+                self._goal.replan = True
+            return
+        if self._wander_cell is not None:
+            self.explorer.blacklist(self._wander_cell, now)
+        self._wander_path = None
+
+    def _track_blocked(self, now: int, blocked: bool) -> None:
+        if not blocked:
+            self._blocked_since_ns = None
+        elif self._blocked_since_ns is None:
+            self._blocked_since_ns = now
+        elif now - self._blocked_since_ns > self.config.avoid_blocked_s * 1e9:
+            self._mark_blocked(now)
+
+    # ------------------------------------------------------------------------------------------ wander
+
+    def _wander(self, now: int) -> tuple[float, float, list[tuple[float, float]]]:
+        assert self.pose is not None
+        gap = self._gap(now)
+        if self.config.wander == "random" or not self.localized:
+            grid = self.grid if self.localized else None
+            v, w = self.random_walk.command(self.pose, gap, grid)
+            return v, w, []
+        x, y, _ = self.pose
+        cell = self._wander_cell
+        need_met = cell is not None and self.memory.visits[cell] > self._wander_visits
+        reached = (
+            bool(self._wander_path)
+            and math.hypot(self._wander_path[-1][0] - x, self._wander_path[-1][1] - y)
+            < self.config.explore.reached_m
+        )
+        stale = now - self._wander_ns > self.config.explore.rechoose_s * 1e9
+        if self._wander_path is None or need_met or reached or stale:
+            self._choose_wander(now)
+        if self._wander_path is None:
+            v, w = self.random_walk.command(self.pose, gap, self.grid)
+            return v, w, []
+        path = self._wander_path
+        v, w = pursue(self.pose, np.asarray(path), self.limits, self.config.pursuit)
+        remaining = path_length_m([self.pose[:2], *path[1:]])
+        if remaining < self._wander_best - self.config.progress_m:
+            self._wander_best, self._wander_progress_ns = remaining, now
+        elif now - self._wander_progress_ns > self.config.blocked_s * 1e9:
+            self._mark_blocked(now)
+        return v, w, path
+
+    def _choose_wander(self, now: int) -> None:
+        assert self.pose is not None
+        self._wander_ns = now
+        self._wander_best, self._wander_progress_ns = math.inf, now
+        grid = self._grid_with_clutter()
+        choice = self.explorer.choose(self.pose, now, grid)
+        if choice is None and self.memory.visits.any() and not self.memory.need().any():
+            self.memory.visits[:] = 0  # everything swept: start another round
+            choice = self.explorer.choose(self.pose, now, grid)
+        if choice is None:
+            self._wander_cell, self._wander_path = None, None
+            return
+        self._wander_cell, self._wander_path = choice
+        self._wander_visits = int(self.memory.visits[self._wander_cell])
+
+    def _gap(self, now: int) -> float:
+        r = avoid(0.0, 0.0, self.sonar.points(now), self.robot, self.config.avoid, turn_when_blocked=False)
+        return r.gap_m
+
+    # ------------------------------------------------------------------------------------------ events
+
+    def _same_track(self, target: Target) -> bool:
+        g = self._goal
+        return (
+            g is not None
+            and target.track_id is not None
+            and g.track_id == target.track_id
+            and g.goal.cam_id == target.cam_id
+        )
+
+    def _abort(self, why: str) -> None:
+        g = self._goal
+        if g is None:
+            return
+        self._goal = None
+        self._events.append(
+            NavEvent(
+                EventKind.GOAL_ABORTED,
+                why,
+                severity="warning",
+                cam_id=g.goal.cam_id,
+                target_id=g.goal.target_id,
+                track_id=g.track_id,
+                pixel=g.goal.pixel,
+                ground=(g.goal.x_m, g.goal.y_m),
+            )
+        )
+
+    def _reject(self, target: Target, why: str, ground: tuple[float, float] | None = None) -> None:
+        self._events.append(
+            NavEvent(
+                EventKind.GOAL_REJECTED,
+                why,
+                severity="warning",
+                cam_id=target.cam_id,
+                target_id=target.target_id,
+                track_id=target.track_id,
+                pixel=target.pixel,
+                ground=ground,
+            )
+        )

@@ -1,0 +1,260 @@
+"""Wander: exploration that teaches the cameras' tables fast, and a random walk to compare it with.
+
+The mapping store learns a camera's image↔ground table only where the robot has driven in that camera's
+view, so exploring means sweeping the floor. `ExplorationMemory` keeps a coarse grid of the floor: which
+cells the robot's body has passed over (visited) and which ones the cameras' tables already answer
+(from ground→pixel lookups). A cell's *need* is 1 while unvisited, small once visited but still unanswered
+(another pass may give the detector a better view), 0 once answered.
+
+`FrontierExplorer` is a utility target chooser (the frontier idea of Yamauchi 1997, weighted by need): from
+one Dijkstra cost field over the inflated grid, each reachable cell scores
+    utility = gain · exp(−(cost + turn cost) / decay_m),
+where gain is the need within a visit radius of the cell and cost is the travel cost from the robot; the
+robot drives the cheapest path to the best cell and chooses again as soon as that cell's need is met.
+
+`RandomWalk` is the baseline: drive straight, and on meeting an obstacle turn in place by a random angle.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from services.navigator.grid import OccupancyGrid
+from services.navigator.planner import CostField, PlannerConfig
+from services.navigator.pursuit import wrap_angle
+
+
+@dataclass(frozen=True)
+class WanderConfig:
+    """Exploration tuning (metres, seconds)."""
+
+    cell_m: float = 0.3  # coarse cell of the exploration memory (rounded to whole planning cells)
+    visit_radius_m: float = 0.25  # a cell counts as visited when the robot's centre passes this close
+    revisit_need: float = 0.25  # need of a visited cell the tables still lack, divided by its visit count
+    decay_m: float = 2.5  # utility halves about every 0.7 · decay_m of travel cost
+    turn_cost_m: float = 1.2  # travel-cost equivalent of turning round (π rad) before leaving
+    reached_m: float = 0.15  # close enough to the chosen cell's approach point
+    min_cost_m: float = 0.6  # cells nearer than this are covered on the way anyway
+    gain_radius_m: float = 0.6  # the need within this radius of a cell is what visiting it gains
+    rechoose_s: float = 6.0  # choose again at least this often
+    blacklist_s: float = 20.0  # a cell the robot could not reach is skipped this long
+
+
+class ExplorationMemory:
+    """Coarse floor grid: visits by the robot and answers from the cameras' tables.
+
+    Each coarse cell is reached at its *approach point*: the traversable planning cell nearest to its centre.
+    A cell is coverable when that point lies within the visit radius of the centre, and visited once the
+    robot's centre has passed within the visit radius of the centre or reached the approach point (cells
+    by the walls are as visited as the inflated free space lets them be).
+    """
+
+    def __init__(self, grid: OccupancyGrid, config: WanderConfig) -> None:
+        self.grid = grid
+        self.config = config
+        rows, cols = grid.shape
+        self.k = k = max(1, int(round(config.cell_m / grid.resolution_m)))
+        self.cell_m = k * grid.resolution_m
+        self.rows, self.cols = int(math.ceil(rows / k)), int(math.ceil(cols / k))
+        self.visits = np.zeros((self.rows, self.cols), np.int32)
+        self.table_known = np.zeros((self.rows, self.cols), np.int8)  # -1 lacked, 0 not asked, 1 answered
+        jj, ii = np.meshgrid(np.arange(self.cols), np.arange(self.rows))
+        self._centres = np.stack(
+            [grid.xmin_m + (jj + 0.5) * self.cell_m, grid.ymin_m + (ii + 0.5) * self.cell_m], axis=-1
+        )
+        self.approach_cell, self.approach_xy = self._approach_points()
+        self.coverable = self.approach_cell[..., 0] >= 0
+        self._current = (-1, -1)
+
+    def _approach_points(self) -> tuple[np.ndarray, np.ndarray]:
+        g = self.grid
+        centres = self._centres.reshape(-1, 2)
+        cell = np.full((len(centres), 2), -1, np.int64)
+        xy = np.full((len(centres), 2), np.nan)
+        if g.traversable.any():
+            _, (ri, ci) = ndimage.distance_transform_edt(~g.traversable, return_indices=True)
+            fine = g.to_cell(centres)
+            ok = g.inside(fine)
+            cell[ok] = np.stack([ri[fine[ok, 0], fine[ok, 1]], ci[fine[ok, 0], fine[ok, 1]]], axis=1)
+            at = g.to_xy(np.maximum(cell, 0))
+            ok &= np.hypot(*(at - centres).T) <= self.config.visit_radius_m
+            cell[~ok] = -1
+            xy[ok] = at[ok]
+        return cell.reshape(self.rows, self.cols, 2), xy.reshape(self.rows, self.cols, 2)
+
+    def centres(self) -> np.ndarray:
+        """(rows, cols, 2) coarse cell centres, metres."""
+        return self._centres
+
+    def cell_of(self, xy: tuple[float, float]) -> tuple[int, int]:
+        """The coarse (row, col) of a point (clipped to the grid)."""
+        c = int(np.clip((xy[0] - self.grid.xmin_m) // self.cell_m, 0, self.cols - 1))
+        r = int(np.clip((xy[1] - self.grid.ymin_m) // self.cell_m, 0, self.rows - 1))
+        return r, c
+
+    def mark_visited(self, xy: tuple[float, float]) -> None:
+        """The robot's centre is at `xy`: every cell within the visit radius is visited; entering a new cell
+        counts one more pass over the cells around it."""
+        r, c = self.cell_of(xy)
+        n = int(math.ceil(self.config.visit_radius_m / self.cell_m)) + 1
+        r0, r1, c0, c1 = max(0, r - n), min(self.rows, r + n + 1), max(0, c - n), min(self.cols, c + n + 1)
+        centres = self._centres[r0:r1, c0:c1]
+        approach = self.approach_xy[r0:r1, c0:c1]
+        near = np.hypot(centres[..., 0] - xy[0], centres[..., 1] - xy[1]) <= self.config.visit_radius_m
+        with np.errstate(invalid="ignore"):
+            near |= np.hypot(approach[..., 0] - xy[0], approach[..., 1] - xy[1]) <= self.config.reached_m
+        near &= self.coverable[r0:r1, c0:c1]
+        block = self.visits[r0:r1, c0:c1]
+        if (r, c) != self._current:
+            block[near] += 1
+            self._current = (r, c)
+        else:
+            block[near & (block == 0)] = 1
+
+    def record_table(self, xy: tuple[float, float], answered: bool) -> None:
+        """A camera's table answered (or lacked) the ground point `xy`."""
+        r, c = self.cell_of(xy)
+        if answered:
+            self.table_known[r, c] = 1
+        elif self.table_known[r, c] == 0:
+            self.table_known[r, c] = -1
+
+    def need(self) -> np.ndarray:
+        """(rows, cols) how much a visit to each cell is still worth, in [0, 1]."""
+        v = self.visits
+        need = np.where(v == 0, 1.0, 0.0)
+        lacked = (v > 0) & (self.table_known == -1)
+        need[lacked] = self.config.revisit_need / v[lacked]
+        need[self.table_known == 1] = 0.0
+        return np.where(self.coverable, need, 0.0)
+
+    def explored_frac(self, region: np.ndarray | None = None) -> float:
+        """Fraction of the coverable cells (optionally within a coarse-grid mask) the robot has visited."""
+        mask = self.coverable if region is None else self.coverable & region
+        n = int(mask.sum())
+        return float((self.visits[mask] > 0).sum() / n) if n else 0.0
+
+    def probe_points(self, max_n: int) -> list[tuple[float, float]]:
+        """Visited cells no table has been asked about yet: ground points worth a ground→pixel lookup."""
+        rr, cc = np.nonzero((self.visits > 0) & (self.table_known == 0) & self.coverable)
+        centres = self.centres()
+        return [
+            (float(centres[r, c, 0]), float(centres[r, c, 1]))
+            for r, c in zip(rr[:max_n], cc[:max_n], strict=True)
+        ]
+
+
+class FrontierExplorer:
+    """Chooses where to wander next: the reachable cell of greatest utility (see module docstring)."""
+
+    def __init__(
+        self,
+        grid: OccupancyGrid,
+        memory: ExplorationMemory,
+        config: WanderConfig,
+        planner: PlannerConfig | None = None,
+    ) -> None:
+        self.grid = grid
+        self.memory = memory
+        self.config = config
+        self.field = CostField(grid, planner)
+        self._blacklist: dict[tuple[int, int], int] = {}
+        self._gain_kernel = _disk(config.gain_radius_m / memory.cell_m).astype(np.float64)
+
+    def blacklist(self, cell: tuple[int, int], stamp_ns: int) -> None:
+        """Skip a coarse cell for `blacklist_s` (the robot could not get there)."""
+        self._blacklist[cell] = stamp_ns + int(self.config.blacklist_s * 1e9)
+
+    def choose(
+        self, pose: tuple[float, float, float], stamp_ns: int, grid: OccupancyGrid | None = None
+    ) -> tuple[tuple[int, int], list[tuple[float, float]]] | None:
+        """The next coarse cell to visit and the path there; None when nothing reachable is left to explore.
+        `grid` overrides the planning grid (e.g. with sonar-seen clutter added)."""
+        field = self.field if grid is None or grid is self.grid else CostField(grid, self.field.config)
+        if not field.solve((pose[0], pose[1])):
+            return None
+        need = self.memory.need()
+        gain = ndimage.convolve(need, self._gain_kernel, mode="constant")
+        rep = self.memory.approach_cell
+        has = self.memory.coverable
+        cost = np.full(need.shape, np.inf)
+        fine_cost = field.cost_m
+        cost[has] = fine_cost[rep[has][:, 0], rep[has][:, 1]]
+        centres = self.memory.centres()
+        bearing = np.arctan2(centres[..., 1] - pose[1], centres[..., 0] - pose[0])
+        diff = bearing - pose[2]
+        turn = np.abs(np.arctan2(np.sin(diff), np.cos(diff))) / math.pi
+        utility = gain * np.exp(-(cost + self.config.turn_cost_m * turn) / self.config.decay_m)
+        utility[(need <= 0) | ~np.isfinite(cost) | (cost < self.config.min_cost_m)] = 0.0
+        for cell, until in list(self._blacklist.items()):
+            if stamp_ns >= until:
+                del self._blacklist[cell]
+            else:
+                utility[cell] = 0.0
+        if not (utility > 0).any():
+            return None
+        best = np.unravel_index(int(np.argmax(utility)), utility.shape)
+        cell = (int(best[0]), int(best[1]))
+        path = field.path_to((int(rep[cell][0]), int(rep[cell][1])))
+        if path is None:
+            return None
+        path[0] = (pose[0], pose[1])
+        return cell, path
+
+
+@dataclass(frozen=True)
+class RandomWalkConfig:
+    """Random-walk tuning."""
+
+    clear_gap_m: float = 0.5  # turn away when the free gap ahead is below this
+    lookahead_m: float = 0.45  # with a map: turn away when the point this far ahead is not traversable
+    min_turn_rad: float = math.radians(60)
+    max_turn_rad: float = math.radians(180)
+
+
+class RandomWalk:
+    """Drive straight; on meeting an obstacle (sonar gap or, with a map, inflated walls ahead) turn in place
+    by a random angle. Seeded, so runs repeat."""
+
+    def __init__(self, config: RandomWalkConfig, seed: int, v_mps: float, omega_radps: float) -> None:
+        self.config = config
+        self.rng = np.random.default_rng(seed)
+        self.v_mps, self.omega_radps = v_mps, omega_radps
+        self._turn_to: float | None = None
+
+    def command(
+        self, pose: tuple[float, float, float], gap_m: float, grid: OccupancyGrid | None
+    ) -> tuple[float, float]:
+        """(v, ω) for this step."""
+        theta = pose[2]
+        if self._turn_to is not None:
+            err = wrap_angle(self._turn_to - theta)
+            if abs(err) > math.radians(8):
+                return 0.0, math.copysign(min(self.omega_radps, 2.0 * abs(err) + 0.2), err)
+            self._turn_to = None
+        ahead_ok = True
+        if grid is not None:
+            probe = np.array(
+                [
+                    [
+                        pose[0] + self.config.lookahead_m * math.cos(theta),
+                        pose[1] + self.config.lookahead_m * math.sin(theta),
+                    ]
+                ]
+            )
+            ahead_ok = bool(grid.is_traversable(probe)[0])
+        if gap_m < self.config.clear_gap_m or not ahead_ok:
+            turn = self.rng.uniform(self.config.min_turn_rad, self.config.max_turn_rad)
+            self._turn_to = theta + float(self.rng.choice([-1.0, 1.0])) * turn
+            return 0.0, 0.0
+        return self.v_mps, 0.0
+
+
+def _disk(radius_cells: float) -> np.ndarray:
+    r = max(0, int(math.floor(radius_cells)))
+    yy, xx = np.mgrid[-r : r + 1, -r : r + 1]
+    return (xx**2 + yy**2) <= radius_cells**2 + 1e-9

@@ -1,0 +1,96 @@
+"""Pure pursuit with the robot file's limits, and sonar avoidance, on the kinematic robot."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from schemas.messages import EventKind, Sonar
+from schemas.robot_model import robot_model
+from services.navigator.avoid import AvoidConfig, SonarPicture, avoid
+from services.navigator.core import NavigatorConfig, NavigatorCore
+from services.navigator.pursuit import Limits, PursuitConfig, VelocityLimiter, pursue
+from tests.navigator.kinematic import ROOMS, KinematicRobot, box, run
+
+ROBOT = robot_model("p3dx")
+
+
+def test_pursuit_converges_to_the_path_end_within_the_robot_limits() -> None:
+    limits = Limits.from_robot(ROBOT)
+    limiter = VelocityLimiter(limits)
+    body = KinematicRobot(ROBOT, ROOMS, (5.0, 0.8, math.pi / 2))
+    path = np.array([[5.0, 0.8], [7.0, 1.2], [7.2, 4.0], [5.5, 4.3]])
+    cmds = []
+    for _ in range(400):
+        v, w = pursue((body.x, body.y, body.theta), path, limits, PursuitConfig())
+        v, w = limiter.limit(v, w, body.t_ns)
+        cmds.append((v, w))
+        body.set_command(v, w)
+        body.advance(0.1)
+    assert math.hypot(body.x - 5.5, body.y - 4.3) < 0.15
+    c = np.asarray(cmds)
+    assert np.abs(c[:, 0]).max() <= ROBOT.cruise_vel_mps + 1e-9
+    assert np.abs(c[:, 1]).max() <= ROBOT.cruise_rot_vel_radps + 1e-9
+    assert np.abs(np.diff(c[:, 0])).max() <= ROBOT.trans_accel_mps2 * 0.1 + 1e-9
+    assert np.abs(np.diff(c[:, 1])).max() <= ROBOT.rot_accel_radps2 * 0.1 + 1e-9
+    assert body.stalls == 0
+
+
+def test_pursuit_turns_in_place_toward_a_path_behind_the_robot() -> None:
+    v, w = pursue(
+        (0.0, 0.0, 0.0), np.array([[0.0, 0.0], [-2.0, 0.1]]), Limits.from_robot(ROBOT), PursuitConfig()
+    )
+    assert v == 0.0 and abs(w) > 0.5
+
+
+def _sonar(ranges: dict[int, float]) -> Sonar:
+    full = {i: ROBOT.sonar_max_range_m for i in range(8)} | ranges
+    return Sonar(stamp_ns=1_000_000_000, robot_id="r1", ranges_m=full, max_range_m=ROBOT.sonar_max_range_m)
+
+
+def _points(ranges: dict[int, float]) -> np.ndarray:
+    pic = SonarPicture(ROBOT, AvoidConfig())
+    pic.update(_sonar(ranges))
+    return pic.points(1_000_000_000)
+
+
+def test_avoid_stops_for_something_close_dead_ahead() -> None:
+    res = avoid(0.4, 0.0, _points({3: 0.2, 4: 0.2}), ROBOT, AvoidConfig(), turn_when_blocked=False)
+    assert res.v_mps == pytest.approx(0.0, abs=1e-9) and res.blocked and res.limiting
+
+
+def test_avoid_slows_for_something_ahead_at_a_stopping_distance() -> None:
+    res = avoid(0.4, 0.0, _points({3: 0.5, 4: 0.5}), ROBOT, AvoidConfig(), turn_when_blocked=False)
+    assert 0.05 < res.v_mps < 0.4 and not res.blocked
+    far = avoid(0.4, 0.0, _points({3: 2.0, 4: 2.0}), ROBOT, AvoidConfig(), turn_when_blocked=False)
+    assert far.v_mps == 0.4 and not far.limiting
+
+
+@pytest.mark.parametrize(("sonar", "away"), [(1, -1.0), (2, -1.0), (5, 1.0), (6, 1.0)])
+def test_avoid_turns_away_from_a_close_reading_on_one_side(sonar: int, away: float) -> None:
+    res = avoid(0.3, 0.0, _points({sonar: 0.25}), ROBOT, AvoidConfig(), turn_when_blocked=False)
+    assert res.omega_radps * away > 0.1, f"sonar {sonar} close: turn {'right' if away < 0 else 'left'}"
+
+
+def test_avoid_turns_toward_the_open_side_when_shut_and_asked_to() -> None:
+    res = avoid(
+        0.3, 0.0, _points({2: 0.25, 3: 0.2, 4: 0.3, 5: 1.5}), ROBOT, AvoidConfig(), turn_when_blocked=True
+    )
+    assert res.v_mps == 0.0 and res.omega_radps < 0  # more room on the right
+
+
+def test_unmapped_clutter_on_the_path_is_avoided_by_replanning() -> None:
+    clutter = box(5.6, 2.0, 6.4, 4.6)  # a cabinet the prior map does not show, across the direct route
+    core = NavigatorCore(ROOMS, ROBOT, NavigatorConfig(wander="off"))
+    body = KinematicRobot(ROBOT, ROOMS, (4.6, 3.3, 0.0), extra_segments=clutter)
+    run(core, body, 0.3)
+    from tests.navigator.test_fsm import _give_goal
+
+    _give_goal(core, body, (7.2, 3.3))
+    results = run(core, body, 90.0, until=lambda r: EventKind.GOAL_REACHED in [e.kind for e in r.events])
+    kinds = [e.kind for r in results for e in r.events]
+    assert EventKind.GOAL_REACHED in kinds, kinds
+    assert body.stalls == 0
+    assert any(r.state.mode.value == "avoid" for r in results)
