@@ -1,0 +1,225 @@
+"""The W4 background model (Haritaoglu, Harwood & Davis), with the fixes a real camera needs.
+
+Training (`learn`, then `train`): over an empty-scene period, per pixel and colour channel,
+  lambda(x) = temporal median, and among only the frames whose value is near the median
+  (|I - lambda| <= max(2 sigma, floor), sigma from the median absolute deviation -- W4's "stationary" pixels,
+  which keeps cars and people passing through out of the model):
+  N(x) = minimum, M(x) = maximum, D(x) = largest inter-frame difference (both frames stationary).
+  D gets a floor: compressed video repeats pixels exactly, so D = 0 for most of them.
+Foreground (`classify`), W4's test with k = 4:  I < N - kD  or  I > M + kD  in any channel.
+Lighting:
+  - normalize: each frame is scaled by one gain so its background pixels (those that were background in the
+    previous frame, on a sparse grid) match the model's reference brightness -- removes global flicker/drift;
+  - update: every `update_interval_s` of stamps, the reference lambda moves toward the normalized frame by
+    alpha = interval / update_tau_s, only where the pixel is background and not next to foreground;
+    N and M are kept as fixed offsets below/above lambda, so the whole learned range follows slow change.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True)
+class W4Params:
+    """Background model parameters (grey levels are 0..255)."""
+
+    k: float = 4.0
+    d_floor: float = 4.0
+    """minimum D(x), grey levels"""
+    train_s: float = 60.0
+    """length of the empty-scene period, seconds of frame stamps"""
+    train_max_samples: int = 48
+    """frame pairs kept for training (evenly spread over train_s); bounds memory"""
+    stationary_sigmas: float = 2.0
+    stationary_floor: float = 10.0
+    """a sample is 'near the median' if within max(stationary_sigmas * sigma, stationary_floor) levels"""
+    normalize: bool = True
+    gain_grid_px: int = 8
+    """the gain is estimated on every n-th pixel in both directions"""
+    update_tau_s: float = 30.0
+    update_interval_s: float = 0.25
+    shadow_suppression: bool = True
+    shadow_ratio: tuple[float, float] = (0.4, 0.8)
+    """a foreground pixel whose every channel is this fraction of the background reference is a shadow"""
+
+
+def w4_foreground(image: np.ndarray, n: np.ndarray, m: np.ndarray, d: np.ndarray, k: float) -> np.ndarray:
+    """W4's test as the method means it: foreground where I < N - kD or I > M + kD (bool, per pixel)."""
+    i = image.astype(np.float32)
+    out = (i < n - k * d) | (i > m + k * d)
+    return out.any(axis=2) if out.ndim == 3 else out
+
+
+def w4_foreground_as_printed(
+    image: np.ndarray, n: np.ndarray, m: np.ndarray, d: np.ndarray, k: float
+) -> np.ndarray:
+    """The test as printed in the source: |I - M| >= kD or |I - N| >= kD. Kept to show why it is wrong."""
+    i = image.astype(np.float32)
+    out = (np.abs(i - m) >= k * d) | (np.abs(i - n) >= k * d)
+    return out.any(axis=2) if out.ndim == 3 else out
+
+
+class W4Background:
+    """Per-pixel W4 model over colour (HxWx3) or grey (HxW) uint8 frames. Deterministic; time from stamps."""
+
+    def __init__(self, params: W4Params | None = None) -> None:
+        self.p = params or W4Params()
+        self.relearn()
+
+    # ------------------------------------------------------------------------------------------- state
+    def relearn(self) -> None:
+        """Forget the model and start a new empty-scene training period at the next frame."""
+        self.ready = False
+        self._train_start_ns: int | None = None
+        self._next_sample_ns = 0
+        self._last_ns = 0
+        self._prev: np.ndarray | None = None
+        self._pairs: list[tuple[np.ndarray, np.ndarray]] = []
+        self.gain = 1.0
+        self._bg_prev: np.ndarray | None = None
+        self._last_update_ns: int | None = None
+        self.n = self.m = self.d = self.median = None
+
+    @property
+    def train_progress(self) -> float:
+        """Fraction of the training period seen so far (1 when ready)."""
+        if self.ready:
+            return 1.0
+        if self._train_start_ns is None or self._prev is None:
+            return 0.0
+        return min(1.0, (self._last_ns - self._train_start_ns) / (self.p.train_s * 1e9))
+
+    # ------------------------------------------------------------------------------------------- training
+    def learn(self, image: np.ndarray, stamp_ns: int) -> bool:
+        """Add one frame of the empty-scene period; trains and returns True when the period is complete."""
+        if self.ready:
+            return True
+        if self._train_start_ns is None:
+            self._train_start_ns = stamp_ns
+        self._last_ns = stamp_ns
+        period_ns = self.p.train_s * 1e9
+        if self._prev is not None and stamp_ns >= self._next_sample_ns:
+            self._pairs.append((self._prev, image.copy()))
+            self._next_sample_ns = stamp_ns + period_ns / self.p.train_max_samples
+        self._prev = image.copy()
+        if stamp_ns - self._train_start_ns >= period_ns and len(self._pairs) >= 3:
+            self.train([a for a, _ in self._pairs], [b for _, b in self._pairs])
+            self._pairs = []
+            return True
+        return False
+
+    def train(self, prev_frames: list[np.ndarray], frames: list[np.ndarray]) -> None:
+        """Fit N, M, D from frame pairs (prev_frames[i] is the frame just before frames[i])."""
+        cur = np.stack(frames).astype(np.float32)
+        prev = np.stack(prev_frames).astype(np.float32)
+        if self.p.normalize:  # take out global flicker between the training frames first
+            g = self.p.gain_grid_px
+            ref = np.median(cur[:, ::g, ::g], axis=0) + 1.0
+            for arr in (cur, prev):
+                gains = np.median((arr[:, ::g, ::g] + 1.0) / ref, axis=tuple(range(1, arr.ndim)))
+                arr /= gains.reshape((-1,) + (1,) * (arr.ndim - 1))
+        lam = np.median(cur, axis=0)
+        sigma = 1.4826 * np.median(np.abs(cur - lam), axis=0)
+        tol = np.maximum(self.p.stationary_sigmas * sigma, self.p.stationary_floor)
+        still = np.abs(cur - lam) <= tol
+        still_prev = np.abs(prev - lam) <= tol
+        big = np.float32(1e6)
+        n = np.where(still, cur, big).min(axis=0)
+        m = np.where(still, cur, -big).max(axis=0)
+        both = still & still_prev
+        d = np.where(both, np.abs(cur - prev), 0.0).max(axis=0)
+        n = np.where(n > 1e5, lam, n)
+        m = np.where(m < -1e5, lam, m)
+        self.set_model(lam, n, m, d)
+
+    def set_model(self, median: np.ndarray, n: np.ndarray, m: np.ndarray, d: np.ndarray) -> None:
+        """Install a model: temporal median, N, M, D (float arrays of the frame's shape)."""
+        self.median = median.astype(np.float32)
+        self.n = n.astype(np.float32)
+        self.m = m.astype(np.float32)
+        self.d = np.maximum(d.astype(np.float32), np.float32(self.p.d_floor))
+        kd = np.float32(self.p.k) * self.d
+        self._span_lo = self.median - self.n + kd
+        self._span_hi = self.m - self.median + kd
+        self._ref = self.median.copy()
+        self._bounds()
+        g = self.p.gain_grid_px
+        self._ref_grid = self._ref[::g, ::g]
+        self.ready = True
+
+    def _bounds(self) -> None:
+        self._lo = np.clip(self._ref - self._span_lo, 0, 255).astype(np.uint8)
+        self._hi = np.clip(self._ref + self._span_hi, 0, 255).astype(np.uint8)
+        lo, hi = self.p.shadow_ratio
+        self._shadow_lo = np.clip(self._ref * lo, 0, 255).astype(np.uint8)
+        self._shadow_hi = np.clip(self._ref * hi, 0, 255).astype(np.uint8)
+
+    # ------------------------------------------------------------------------------------------- per frame
+    def normalize(self, image: np.ndarray) -> np.ndarray:
+        """The frame scaled by one gain so its background matches the model's reference brightness."""
+        if not self.p.normalize:
+            return image
+        g = self.p.gain_grid_px
+        sub = image[::g, ::g]
+        ref = self._ref_grid
+        if self._bg_prev is not None:
+            sel = self._bg_prev[::g, ::g]
+            if sel.mean() > 0.2:
+                sub, ref = sub[sel], ref[sel]
+        gain = float((sub.sum(dtype=np.float64) + 1.0) / (ref.sum(dtype=np.float64) + 1.0))
+        self.gain = gain
+        if abs(gain - 1.0) < 0.004:
+            return image
+        return cv2.convertScaleAbs(image, alpha=1.0 / gain)
+
+    def classify(self, image: np.ndarray) -> np.ndarray:
+        """The W4 foreground mask (uint8 0/255) of a normalized frame, with shadows removed."""
+        fg = cv2.bitwise_not(cv2.inRange(image, self._lo, self._hi))
+        if self.p.shadow_suppression and image.ndim == 3:
+            self._remove_shadows(image, fg)
+        return fg
+
+    def _remove_shadows(self, image: np.ndarray, fg: np.ndarray) -> None:
+        """Clear foreground pixels whose every channel is darker than the reference by a ratio in the band."""
+        x, y, w, h = cv2.boundingRect(fg)
+        if w == 0 or h == 0:
+            return
+        roi = (slice(y, y + h), slice(x, x + w))
+        shadow = cv2.inRange(image[roi], self._shadow_lo[roi], self._shadow_hi[roi])
+        cv2.bitwise_and(fg[roi], cv2.bitwise_not(shadow), dst=fg[roi])
+
+    def update(self, image: np.ndarray, fg: np.ndarray, stamp_ns: int) -> None:
+        """Slow update of the reference where pixels stay background; remembers this frame's background."""
+        self._bg_prev = fg == 0
+        if self._last_update_ns is None:
+            self._last_update_ns = stamp_ns
+            return
+        dt_s = (stamp_ns - self._last_update_ns) / 1e9
+        if dt_s < self.p.update_interval_s:
+            return
+        self._last_update_ns = stamp_ns
+        alpha = min(1.0, dt_s / self.p.update_tau_s)
+        keep = cv2.bitwise_not(cv2.dilate(fg, np.ones((9, 9), np.uint8)))
+        cv2.accumulateWeighted(image, self._ref, alpha, mask=keep)
+        self._bounds()
+        g = self.p.gain_grid_px
+        self._ref_grid = self._ref[::g, ::g]
+
+    def apply(self, image: np.ndarray, stamp_ns: int) -> np.ndarray | None:
+        """One frame through the model: learn while learning (returns None), else the foreground mask."""
+        if not self.ready:
+            self.learn(image, stamp_ns)
+            return None
+        norm = self.normalize(image)
+        fg = self.classify(norm)
+        self.update(norm, fg, stamp_ns)
+        return fg
+
+    @property
+    def reference(self) -> np.ndarray:
+        """The current background reference image (float32, the frame's shape)."""
+        return self._ref

@@ -1,0 +1,125 @@
+"""The detector's whole per-frame pipeline as one pure class.
+
+    normalize -> W4 classify (+ shadows) -> update -> clean (median, close) -> components + features
+    -> track -> pick the robot -> watch zones -> Detections (+ targets, alarm events, debug mask)
+
+No bus, no clock: time is each frame's stamp_ns; odometry and predicted pixels come in as arguments.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from schemas.messages import Blob, Detections, Odometry, RobotSighting
+from services.detector.background import W4Background, W4Params
+from services.detector.blobs import BlobExtractor, BlobParams
+from services.detector.robot_pick import PickParams, RobotPicker
+from services.detector.tracking import Tracker, TrackParams
+from services.detector.zones import RaisedTarget, ZoneParams, ZoneWatcher
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """Everything the pipeline needs to know."""
+
+    cam_id: str
+    robot_ids: tuple[str, ...] = ()
+    w4: W4Params = field(default_factory=W4Params)
+    blobs: BlobParams = field(default_factory=BlobParams)
+    tracks: TrackParams = field(default_factory=TrackParams)
+    pick: PickParams = field(default_factory=PickParams)
+    zones: ZoneParams = field(default_factory=ZoneParams)
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """What one frame produced."""
+
+    detections: Detections
+    mask: np.ndarray | None
+    """the cleaned foreground mask (uint8 0/255), None while learning"""
+    targets: list[RaisedTarget]
+
+
+class DetectorCore:
+    """One camera's detector. Feed frames in stamp order with `step`; odometry with `on_odometry`."""
+
+    def __init__(self, config: DetectorConfig) -> None:
+        self.cfg = config
+        self.background = W4Background(config.w4)
+        self.extractor = BlobExtractor(config.blobs)
+        self.tracker = Tracker(config.tracks)
+        self.picker = RobotPicker(list(config.robot_ids), config.pick)
+        self.zones = ZoneWatcher(config.cam_id, config.zones)
+        self._shape: tuple[int, ...] | None = None
+        self._last_ns: int | None = None
+
+    def relearn(self) -> None:
+        """Start a new empty-scene training period at the next frame."""
+        self.background.relearn()
+        self.tracker.reset()
+
+    def on_odometry(self, odom: Odometry) -> None:
+        """Record a robot's odometry (speed is what the picker correlates with)."""
+        self.picker.on_odometry(odom.robot_id, odom.stamp_ns, odom.v_mps, odom.omega_radps)
+
+    def step(
+        self,
+        image: np.ndarray,
+        stamp_ns: int,
+        frame_seq: int,
+        predictions: dict[str, tuple[tuple[float, float], float]] | None = None,
+    ) -> FrameResult:
+        """One frame through the pipeline. predictions: robot_id -> (predicted pixel, 1-sigma px).
+
+        Raises ValueError for a frame older than the last one or of an unusable shape.
+        """
+        if image.dtype != np.uint8 or image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] != 3):
+            raise ValueError(f"expected a uint8 BGR or grey image, got {image.dtype} {image.shape}")
+        if self._last_ns is not None and stamp_ns <= self._last_ns:
+            raise ValueError(f"frame stamp {stamp_ns} is not after the previous {self._last_ns}")
+        if self._shape is not None and image.shape != self._shape:
+            self.relearn()  # the camera's resolution or colour changed: the old model means nothing
+        self._shape, self._last_ns = image.shape, stamp_ns
+        h, w = image.shape[:2]
+        raw = self.background.apply(image, stamp_ns)
+        if raw is None:
+            det = Detections(
+                stamp_ns=stamp_ns, cam_id=self.cfg.cam_id, frame_seq=frame_seq, width=w, height=h,
+                model_state="learning", foreground_frac=0.0,
+            )  # fmt: skip
+            return FrameResult(det, None, [])
+        mask = self.extractor.clean(raw)
+        feats, _ = self.extractor.extract(mask)
+        tracks = self.tracker.update(feats, stamp_ns)
+        per_track, picks = self.picker.pick(tracks, stamp_ns, predictions)
+        targets = self.zones.update(tracks, {p.track_id for p in picks if p.confident}, stamp_ns)
+        blobs = tuple(
+            Blob(
+                track_id=t.track_id,
+                area_px=b.area_px,
+                bbox=b.bbox,
+                centroid=b.centroid,
+                contact=b.contact,
+                robot_score=float(np.clip(per_track.get(t.track_id, 0.0), 0.0, 1.0)),
+            )
+            for b, t in zip(feats, tracks, strict=True)
+        )
+        robot = None
+        if picks:
+            best = max(picks, key=lambda p: p.confidence)
+            contact = next(
+                b.contact for b, t in zip(feats, tracks, strict=True) if t.track_id == best.track_id
+            )
+            robot = RobotSighting(
+                track_id=best.track_id, robot_id=best.robot_id, contact=contact,
+                confidence=best.confidence, confident=best.confident,
+            )  # fmt: skip
+        det = Detections(
+            stamp_ns=stamp_ns, cam_id=self.cfg.cam_id, frame_seq=frame_seq, width=w, height=h,
+            model_state="ready", foreground_frac=float(np.count_nonzero(mask)) / (w * h),
+            blobs=blobs, robot=robot,
+        )  # fmt: skip
+        return FrameResult(det, mask, targets)

@@ -1,0 +1,183 @@
+"""Which blob is the robot: evidence from blob motion against the robot's odometry, and a predicted pixel.
+
+The method took the largest blob; a person walking by breaks that. Here every track earns, per robot,
+  motion evidence -- an exponential average (time constant evidence_tau_s) of how well "the blob moves"
+  agrees with "the robot drives" at each frame (both mapped to 0..1 by soft thresholds), blended with the
+  Pearson correlation of blob image speed and robot speed over corr_window_s when both vary;
+  prediction evidence -- optional: exp(-d^2 / 2 s^2) for the distance d from the blob's contact point to the
+  pixel the mapping store predicts from the robot's pose, s^2 = uncertainty^2 + floor^2.
+The robot's confidence is the best track's score times how much it beats the runner-up and how long the
+evidence has been gathered. Turning on the spot (no translation) carries no information and is skipped.
+"""
+
+from __future__ import annotations
+
+import bisect
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from services.detector.tracking import Track
+
+
+@dataclass(frozen=True)
+class PickParams:
+    """Robot-picker thresholds."""
+
+    moving_v_mps: float = 0.05
+    """robot translation speed at which it counts as half moving"""
+    moving_pxps: float = 8.0
+    """blob contact-point image speed at which it counts as half moving"""
+    evidence_tau_s: float = 4.0
+    corr_window_s: float = 4.0
+    min_evidence_s: float = 1.5
+    """confidence ramps up over this much observed time"""
+    odom_max_age_s: float = 0.5
+    pred_sigma_floor_px: float = 8.0
+    pred_weight: float = 0.5
+    margin_full: float = 0.25
+    """the winner must beat the runner-up by this much for full confidence"""
+    gate: float = 0.5
+    """confidence at or above which a sighting is `confident`"""
+
+
+def _soft(x: float, half: float) -> float:
+    """0 below half/2, 1 above 3*half/2, linear between."""
+    return float(np.clip((x - 0.5 * half) / half, 0.0, 1.0))
+
+
+@dataclass
+class _Evidence:
+    value: float = 0.5
+    observed_s: float = 0.0
+    last_ns: int | None = None
+    series: deque[tuple[int, float, float]] = field(default_factory=deque)
+    """(stamp_ns, blob speed px/s, robot speed m/s) for the correlation"""
+
+
+@dataclass(frozen=True)
+class Pick:
+    """The robot's blob in one frame."""
+
+    robot_id: str
+    track_id: int
+    score: float
+    confidence: float
+    confident: bool
+
+
+class RobotPicker:
+    """Scores every track against every configured robot; picks at most one track per robot."""
+
+    def __init__(self, robot_ids: list[str], params: PickParams | None = None) -> None:
+        self.p = params or PickParams()
+        self.robot_ids = list(robot_ids)
+        self._odom: dict[str, deque[tuple[int, float, float]]] = {
+            r: deque(maxlen=400) for r in self.robot_ids
+        }
+        self._ev: dict[tuple[str, int], _Evidence] = {}
+
+    def on_odometry(self, robot_id: str, stamp_ns: int, v_mps: float, omega_radps: float) -> None:
+        """Record one odometry sample of a configured robot (others are ignored)."""
+        q = self._odom.get(robot_id)
+        if q is None or (q and stamp_ns <= q[-1][0]):
+            return
+        q.append((stamp_ns, abs(v_mps), abs(omega_radps)))
+
+    def _robot_speed(self, robot_id: str, stamp_ns: int) -> tuple[float, float] | None:
+        """(|v| m/s, |omega| rad/s) at stamp_ns, interpolated; None if no odometry close enough in time."""
+        q = self._odom[robot_id]
+        if not q:
+            return None
+        stamps = [s for s, _, _ in q]
+        i = bisect.bisect_left(stamps, stamp_ns)
+        max_age = self.p.odom_max_age_s * 1e9
+        if i == len(q):
+            s, v, w = q[-1]
+            return (v, w) if stamp_ns - s <= max_age else None
+        if i == 0:
+            s, v, w = q[0]
+            return (v, w) if s - stamp_ns <= max_age else None
+        (s0, v0, w0), (s1, v1, w1) = q[i - 1], q[i]
+        f = (stamp_ns - s0) / (s1 - s0)
+        return (v0 + f * (v1 - v0), w0 + f * (w1 - w0))
+
+    def _update_evidence(self, ev: _Evidence, track: Track, robot_id: str, stamp_ns: int) -> None:
+        dt = 0.0 if ev.last_ns is None else (stamp_ns - ev.last_ns) / 1e9
+        ev.last_ns = stamp_ns
+        speed = self._robot_speed(robot_id, stamp_ns)
+        blob_pxps = track.image_speed_pxps(stamp_ns)
+        if speed is None or blob_pxps is None or dt <= 0:
+            return
+        v, w = speed
+        if v < 0.5 * self.p.moving_v_mps and w > 0.2:
+            return  # turning on the spot: the contact point barely moves either way
+        agree = 1.0 - abs(_soft(v, self.p.moving_v_mps) - _soft(blob_pxps, self.p.moving_pxps))
+        ev.series.append((stamp_ns, blob_pxps, v))
+        while ev.series and stamp_ns - ev.series[0][0] > self.p.corr_window_s * 1e9:
+            ev.series.popleft()
+        sample = agree
+        if len(ev.series) >= 8:
+            b = np.array([s[1] for s in ev.series])
+            r = np.array([s[2] for s in ev.series])
+            if b.std() > 1.0 and r.std() > 0.02:
+                corr = float(np.corrcoef(b, r)[0, 1])
+                sample = 0.5 * agree + 0.5 * max(corr, 0.0)
+        a = min(1.0, dt / self.p.evidence_tau_s)
+        ev.value += a * (sample - ev.value)
+        ev.observed_s = min(ev.observed_s + dt, 10 * self.p.min_evidence_s)
+
+    def pick(
+        self,
+        tracks: list[Track],
+        stamp_ns: int,
+        predictions: dict[str, tuple[tuple[float, float], float]] | None = None,
+    ) -> tuple[dict[int, float], list[Pick]]:
+        """Score this frame's tracks. predictions: robot_id -> (predicted pixel (u, v), 1-sigma px).
+
+        Returns (track_id -> best robot score, one Pick per robot that has a candidate track).
+        """
+        predictions = predictions or {}
+        live = {t.track_id for t in tracks}
+        for key in [k for k in self._ev if k[1] not in live]:
+            del self._ev[key]
+        scores: dict[tuple[str, int], float] = {}
+        for rid in self.robot_ids:
+            pred = predictions.get(rid)
+            for tr in tracks:
+                ev = self._ev.setdefault((rid, tr.track_id), _Evidence())
+                self._update_evidence(ev, tr, rid, stamp_ns)
+                s = ev.value
+                if pred is not None:
+                    (pu, pv), sigma = pred
+                    var = sigma**2 + self.p.pred_sigma_floor_px**2
+                    d2 = (tr.blob.contact[0] - pu) ** 2 + (tr.blob.contact[1] - pv) ** 2
+                    s = (1 - self.p.pred_weight) * s + self.p.pred_weight * float(np.exp(-0.5 * d2 / var))
+                scores[(rid, tr.track_id)] = s
+        picks: list[Pick] = []
+        taken: set[int] = set()
+        order = sorted(
+            self.robot_ids, key=lambda r: -max((scores[(r, t.track_id)] for t in tracks), default=0)
+        )
+        for rid in order:
+            cands = sorted(
+                ((scores[(rid, t.track_id)], t.track_id) for t in tracks if t.track_id not in taken),
+                reverse=True,
+            )
+            if not cands:
+                continue
+            best, tid = cands[0]
+            second = cands[1][0] if len(cands) > 1 else 0.0
+            ev = self._ev[(rid, tid)]
+            seen = min(1.0, ev.observed_s / self.p.min_evidence_s)
+            if rid in predictions:
+                seen = max(seen, 0.5)  # a prediction alone is evidence even before any motion is seen
+            margin = min(1.0, (best - second) / self.p.margin_full)
+            conf = float(np.clip(best * margin * seen, 0.0, 1.0))
+            taken.add(tid)
+            picks.append(Pick(rid, tid, best, conf, conf >= self.p.gate))
+        per_track = {
+            t.track_id: max((scores[(r, t.track_id)] for r in self.robot_ids), default=0.0) for t in tracks
+        }
+        return per_track, picks
