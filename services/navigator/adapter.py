@@ -1,0 +1,207 @@
+"""The navigator service: `intercept service navigator --id r1 [--config FILE]`.
+
+Subscribes the robot's pose, sonar, odometry and e-stop, targets from the configured cameras and their
+coverage; asks the mapping store (`map/<cam>/lookup`) to turn each target into a ground point; publishes
+`robot/<id>/cmd_vel` (kind "command"), `robot/<id>/nav` and goal events. Lookups run on their own thread so a
+slow mapping store never stalls the control loop; the answers come back to the worker thread.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field
+
+from schemas.messages import (
+    Coverage,
+    EStop,
+    LookupReply,
+    LookupRequest,
+    NavigatorState,
+    Odometry,
+    PoseEstimate,
+    Sonar,
+    Target,
+    VelocityCommand,
+)
+from schemas.prior_map import PriorMap, load_prior_map
+from schemas.robot_model import robot_model
+from services.navigator.core import NavigatorConfig, NavigatorCore
+from services.runtime import ServiceContext, ServiceSettings
+
+SERVICE = "navigator"
+REPO = Path(__file__).resolve().parents[2]
+
+
+class Settings(ServiceSettings):
+    """Navigator settings; env overrides `INTERCEPT_NAVIGATOR_<FIELD>`."""
+
+    robot_id: str | None = Field(default=None, description="defaults to the instance id")
+    map_file: str = Field(
+        default="paper", description="prior map: a path, or a name in deploy/maps or sim/worlds"
+    )
+    model: str = Field(
+        default="p3dx", description="robot parameter file: deploy/robots/<model>.yaml or a path"
+    )
+    cameras: list[str] = Field(default=["*"], description="camera ids whose targets and coverage to take")
+    control_rate_hz: float = Field(default=10.0, gt=0, le=100)
+    lookup_timeout_s: float = Field(default=1.0, gt=0)
+    wander: Literal["explore", "random", "off"] = "explore"
+    goal_tolerance_m: float = Field(default=0.3, gt=0)
+    inflation_margin_m: float = Field(default=0.1, ge=0)
+    grid_resolution_m: float = Field(default=0.1, gt=0.01, le=0.5)
+    probe_period_s: float = Field(
+        default=2.0, gt=0, description="ask the tables about visited floor this often"
+    )
+    probes_per_period: int = Field(default=4, ge=0)
+
+
+def resolve_map(name_or_path: str) -> PriorMap:
+    """A prior map by path, or by name from deploy/maps/<name>.map.yaml or sim/worlds/<name>.map.yaml."""
+    path = Path(name_or_path)
+    if path.suffix in (".yaml", ".yml") and path.exists():
+        return load_prior_map(path)
+    for folder in (REPO / "deploy" / "maps", REPO / "sim" / "worlds"):
+        candidate = folder / f"{name_or_path}.map.yaml"
+        if candidate.exists():
+            return load_prior_map(candidate)
+    raise FileNotFoundError(f"no prior map {name_or_path!r} (a path, or a name in deploy/maps or sim/worlds)")
+
+
+class Navigator:
+    """Worker-thread side: feeds the core, runs the control timer, publishes."""
+
+    def __init__(self, ctx: ServiceContext, settings: Settings) -> None:
+        self.ctx = ctx
+        self.settings = settings
+        self.robot_id = settings.robot_id or ctx.instance_id
+        config = NavigatorConfig(
+            robot_id=self.robot_id,
+            wander=settings.wander,
+            goal_tolerance_m=settings.goal_tolerance_m,
+            inflation_margin_m=settings.inflation_margin_m,
+            grid_resolution_m=settings.grid_resolution_m,
+        )
+        self.core = NavigatorCore(resolve_map(settings.map_file), robot_model(settings.model), config)
+        keys = ctx.keys
+        self.cmd_pub = ctx.publisher(keys.cmd_vel(self.robot_id), VelocityCommand, kind="command")
+        self.nav_pub = ctx.publisher(keys.nav(self.robot_id), NavigatorState)
+        self.cameras: set[str] = set()
+        # Sensor time extrapolated by the wall clock since the newest input, for the control timer.
+        self._last_stamp_ns = 0
+        self._last_wall_ns = 0
+        self._jobs: queue.Queue[tuple[str, LookupRequest, object]] = queue.Queue(maxsize=256)
+        self._thread = threading.Thread(target=self._lookup_loop, name="navigator-lookups", daemon=True)
+
+    def start(self) -> None:
+        """Declare subscriptions and timers."""
+        ctx, keys, rid = self.ctx, self.ctx.keys, self.robot_id
+        ctx.subscribe(keys.pose(rid), PoseEstimate, lambda m, k: self._input(m, self.core.on_pose))
+        ctx.subscribe(keys.sonar(rid), Sonar, lambda m, k: self._input(m, self.core.on_sonar))
+        ctx.subscribe(keys.odom(rid), Odometry, lambda m, k: self._input(m, self.core.on_odom))
+        for key in keys.estop_listen(rid):
+            ctx.subscribe(key, EStop, lambda m, k: self._input(m, self.core.on_estop))
+        for cam in self.settings.cameras:
+            ctx.subscribe(keys.target(cam), Target, self.on_target)
+            ctx.subscribe(keys.coverage(cam), Coverage, self.on_coverage, latest_only=True)
+        ctx.every(1.0 / self.settings.control_rate_hz, self.control)
+        ctx.every(self.settings.probe_period_s, self.probe_tables)
+        self._thread.start()
+        ctx.on_stop(self._stop)
+
+    def _input(self, msg, handler) -> None:  # noqa: ANN001 - any message and its core handler
+        if msg.stamp_ns >= self._last_stamp_ns:
+            self._last_stamp_ns, self._last_wall_ns = msg.stamp_ns, self.ctx.now_ns()
+        handler(msg)
+
+    def on_target(self, msg: Target, key: str) -> None:
+        """A target: ask the camera's table for its ground point (off the worker thread)."""
+        self.cameras.add(msg.cam_id)
+        request = self.core.on_target(msg)
+        if request is not None:
+            self._submit(("target", request, msg))
+
+    def on_coverage(self, msg: Coverage, key: str) -> None:
+        """Coverage tells us which cameras have tables worth asking."""
+        self.cameras.add(msg.cam_id)
+
+    def probe_tables(self) -> None:
+        """Ask each known camera's table about a few visited ground points (exploration prefers the rest)."""
+        if not self.cameras or self.settings.probes_per_period == 0:
+            return
+        stamp = self._now_stamp()
+        for xy in self.core.table_probes(self.settings.probes_per_period):
+            for cam in sorted(self.cameras):
+                request = LookupRequest(stamp_ns=stamp, cam_id=cam, direction="ground_to_pixel", point=xy)
+                self._submit(("probe", request, xy))
+
+    def _submit(self, job: tuple[str, LookupRequest, object]) -> None:
+        try:
+            self._jobs.put_nowait(job)
+        except queue.Full:
+            self.ctx.count_drop("lookup queue", "full: mapping store too slow")
+            if job[0] == "target":
+                self.core.on_lookup_reply(job[2], None, failure="navigator lookup queue full")  # type: ignore[arg-type]
+
+    def _lookup_loop(self) -> None:
+        while not self.ctx.stopping.is_set():
+            try:
+                kind, request, what = self._jobs.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            key = self.ctx.keys.lookup(request.cam_id)
+            try:
+                replies = self.ctx.get(key, request, LookupReply, timeout_s=self.settings.lookup_timeout_s)
+                failure = (
+                    ""
+                    if replies
+                    else (
+                        f"no mapping store answered for camera {request.cam_id} within "
+                        f"{self.settings.lookup_timeout_s:.1f} s"
+                    )
+                )
+            except Exception as exc:  # the bus refused the query: report it as the reason
+                replies, failure = [], f"lookup on {key} failed: {exc}"
+            reply = next((r for r in replies if r.known), replies[0] if replies else None)
+            if kind == "target":
+                self.ctx.call_soon(
+                    lambda t=what, r=reply, f=failure: self.core.on_lookup_reply(t, r, failure=f)
+                )
+            elif reply is not None:
+                self.ctx.call_soon(lambda xy=what, r=reply: self.core.on_table_answer(xy, r.known))
+
+    def _now_stamp(self) -> int:
+        if self._last_wall_ns == 0:
+            return self.ctx.now_ns()
+        return self._last_stamp_ns + max(0, self.ctx.now_ns() - self._last_wall_ns)
+
+    def control(self) -> None:
+        """One FSM step: command, state, events."""
+        result = self.core.step(self._now_stamp())
+        self.cmd_pub.put(result.command)
+        self.nav_pub.put(result.state)
+        for e in result.events:
+            self.ctx.event(
+                e.kind,
+                e.text,
+                severity=e.severity,
+                robot_id=self.robot_id,
+                cam_id=e.cam_id,
+                target_id=e.target_id,
+                track_id=e.track_id,
+                pixel=e.pixel,
+                ground=e.ground,
+            )
+
+    def _stop(self) -> None:
+        stop = VelocityCommand(stamp_ns=self._now_stamp(), robot_id=self.robot_id, v_mps=0.0, omega_radps=0.0)
+        self.cmd_pub.put(stop)
+        self._thread.join(timeout=2.0)
+
+
+def start(ctx: ServiceContext, settings: Settings) -> None:
+    """Start one robot's navigator."""
+    Navigator(ctx, settings).start()
