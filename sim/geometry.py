@@ -6,6 +6,8 @@ Everything is vectorized numpy on (N, 4) segment arrays `x1, y1, x2, y2` (metres
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from sim.world import World
@@ -45,68 +47,94 @@ def world_segments(world: World, include_clutter: bool = True) -> np.ndarray:
     return np.vstack(parts)
 
 
+class Scene:
+    """Static wall faces with their per-segment terms precomputed, for fast ray casts and clearances."""
+
+    def __init__(self, segments: np.ndarray) -> None:
+        segments = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
+        ex, ey = segments[:, 2] - segments[:, 0], segments[:, 3] - segments[:, 1]
+        keep = ex * ex + ey * ey > _EPS
+        self.segments = segments[keep]
+        self.ax, self.ay = self.segments[:, 0].copy(), self.segments[:, 1].copy()
+        self.ex, self.ey = ex[keep], ey[keep]
+        self.len2 = self.ex * self.ex + self.ey * self.ey
+        self.length = np.sqrt(self.len2)
+
+    def clearance_m(self, x_m: float, y_m: float) -> float:
+        """Distance from a point to the nearest face (inf if there are none)."""
+        if not len(self.ax):
+            return math.inf
+        dx, dy = x_m - self.ax, y_m - self.ay
+        s = np.clip((dx * self.ex + dy * self.ey) / self.len2, 0.0, 1.0)
+        px, py = dx - s * self.ex, dy - s * self.ey
+        return math.sqrt(float((px * px + py * py).min()))
+
+    def ray_cast(
+        self, origins: np.ndarray, directions: np.ndarray, circles: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """First hit of each ray: (distance_m (M,), cos_incidence (M,)); distance is inf where nothing is hit.
+
+        `origins` and unit `directions` are (M, 2). `cos_incidence` is |cos| of the angle between the ray
+        and the surface normal at the hit (1 = head-on, 0 = grazing).
+        """
+        m = len(origins)
+        rows = np.arange(m)
+        dist = np.full(m, np.inf)
+        cos_inc = np.zeros(m)
+        ox, oy = origins[:, 0:1], origins[:, 1:2]
+        dx, dy = directions[:, 0:1], directions[:, 1:2]
+        if len(self.ax):
+            denom = dx * self.ey - dy * self.ex  # (M, N)
+            wx, wy = self.ax - ox, self.ay - oy
+            small = np.abs(denom) <= _EPS
+            safe = np.where(small, 1.0, denom)
+            t = (wx * self.ey - wy * self.ex) / safe
+            u = (wx * dy - wy * dx) / safe
+            t = np.where(~small & (t > 1e-9) & (u >= 0.0) & (u <= 1.0), t, np.inf)
+            best = np.argmin(t, axis=1)
+            dist = t[rows, best]
+            cos_inc = np.where(np.isfinite(dist), np.abs(denom[rows, best]) / self.length[best], 0.0)
+        if circles is not None and len(circles):
+            cx, cy, cr = circles[:, 0], circles[:, 1], circles[:, 2]
+            px, py = ox - cx, oy - cy  # (M, K)
+            b = px * dx + py * dy
+            disc = b * b - (px * px + py * py - cr * cr)
+            tc = -b - np.sqrt(np.maximum(disc, 0.0))
+            tc = np.where((disc >= 0) & (tc > 1e-9), tc, np.inf)
+            kbest = np.argmin(tc, axis=1)
+            cdist = tc[rows, kbest]
+            closer = cdist < dist
+            if closer.any():
+                d = np.where(closer, cdist, 0.0)
+                hx = ox[:, 0] + d * dx[:, 0] - cx[kbest]
+                hy = oy[:, 0] + d * dy[:, 0] - cy[kbest]
+                ccos = np.abs(hx * dx[:, 0] + hy * dy[:, 0]) / cr[kbest]
+                dist = np.where(closer, cdist, dist)
+                cos_inc = np.where(closer, ccos, cos_inc)
+        return dist, cos_inc
+
+
 def ray_cast(
     origins: np.ndarray, directions: np.ndarray, segments: np.ndarray, circles: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """First hit of each ray: (distance_m (M,), cos_incidence (M,)); distance is inf where nothing is hit.
+    """`Scene.ray_cast` on a plain (N, 4) segment array."""
+    return Scene(segments).ray_cast(origins, directions, circles)
 
-    `origins` and unit `directions` are (M, 2). `cos_incidence` is |cos| of the angle between the ray and the
-    surface normal at the hit (1 = head-on, 0 = grazing).
-    """
-    ox, oy = origins[:, 0:1], origins[:, 1:2]
-    dx, dy = directions[:, 0:1], directions[:, 1:2]
-    ax, ay = segments[:, 0], segments[:, 1]
-    ex, ey = segments[:, 2] - ax, segments[:, 3] - ay
-    denom = dx * ey - dy * ex  # (M, N)
-    wx, wy = ax - ox, ay - oy
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (wx * ey - wy * ex) / denom
-        u = (wx * dy - wy * dx) / denom
-    valid = (np.abs(denom) > _EPS) & (t > 1e-9) & (u >= 0.0) & (u <= 1.0)
-    t = np.where(valid, t, np.inf)
-    best = np.argmin(t, axis=1) if t.shape[1] else np.zeros(len(origins), dtype=int)
-    rows = np.arange(len(origins))
-    dist = t[rows, best] if t.shape[1] else np.full(len(origins), np.inf)
-    seg_len = np.hypot(ex, ey)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        cos_inc = np.abs(denom[rows, best]) / seg_len[best] if t.shape[1] else np.zeros(len(origins))
-    if circles is not None and len(circles):
-        cx, cy, cr = circles[:, 0], circles[:, 1], circles[:, 2]
-        px, py = ox - cx, oy - cy  # (M, K)
-        b = px * dx + py * dy
-        c = px * px + py * py - cr * cr
-        disc = b * b - c
-        with np.errstate(invalid="ignore"):
-            root = np.sqrt(disc)
-        tc = -b - root
-        tc = np.where((disc >= 0) & (tc > 1e-9), tc, np.inf)
-        kbest = np.argmin(tc, axis=1)
-        cdist = tc[rows, kbest]
-        closer = cdist < dist
-        if closer.any():
-            hx = ox[:, 0] + cdist * dx[:, 0] - cx[kbest]
-            hy = oy[:, 0] + cdist * dy[:, 0] - cy[kbest]
-            with np.errstate(invalid="ignore", divide="ignore"):
-                ccos = np.abs(hx * dx[:, 0] + hy * dy[:, 0]) / cr[kbest]
-            dist = np.where(closer, cdist, dist)
-            cos_inc = np.where(closer, ccos, cos_inc)
-    return dist, np.nan_to_num(cos_inc)
+
+def circles_clearance_m(x_m: float, y_m: float, circles: np.ndarray | None) -> float:
+    """Distance from a point to the nearest circle surface (negative inside one; inf if none)."""
+    best = math.inf
+    if circles is not None:
+        for cx, cy, r in circles.tolist():
+            best = min(best, math.hypot(cx - x_m, cy - y_m) - r)
+    return best
 
 
 def point_clearance_m(
     x_m: float, y_m: float, segments: np.ndarray, circles: np.ndarray | None = None
 ) -> float:
     """Distance from a point to the nearest segment or circle surface (negative inside a circle)."""
-    ax, ay = segments[:, 0], segments[:, 1]
-    ex, ey = segments[:, 2] - ax, segments[:, 3] - ay
-    len2 = ex * ex + ey * ey
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s = np.clip(((x_m - ax) * ex + (y_m - ay) * ey) / len2, 0.0, 1.0)
-    s = np.nan_to_num(s)
-    best = float(np.min(np.hypot(ax + s * ex - x_m, ay + s * ey - y_m))) if len(segments) else np.inf
-    if circles is not None and len(circles):
-        best = min(best, float(np.min(np.hypot(circles[:, 0] - x_m, circles[:, 1] - y_m) - circles[:, 2])))
-    return best
+    return min(Scene(segments).clearance_m(x_m, y_m), circles_clearance_m(x_m, y_m, circles))
 
 
 def points_in_any_polygon(xy: np.ndarray, polygons: list[np.ndarray]) -> np.ndarray:

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from schemas.robot_model import RobotModel
-from sim.geometry import point_clearance_m
+from sim.geometry import Scene, circles_clearance_m
 from sim.sonar import SonarReading, SonarRing
 from sim.world import RobotSpec
 
@@ -118,6 +118,7 @@ class SimRobot:
     _pending_sonar: list[SonarReading] = field(default_factory=list)
     _next_sip_t_s: float = 0.0
     _seq: int = 0
+    _clearance_cache: tuple[float, float, float] = (0.0, 0.0, -math.inf)
 
     def __post_init__(self) -> None:
         self.x_m, self.y_m, self.theta_rad = self.spec.start
@@ -220,7 +221,17 @@ class SimRobot:
             w = self._cmd.omega_radps
         return v, w
 
-    def step(self, t_s: float, dt_s: float, segments: np.ndarray, circles: np.ndarray | None) -> None:
+    def _static_clearance_m(self, x_m: float, y_m: float, scene: Scene, radius_m: float) -> float:
+        # The clearance moves by at most the distance moved, so far from walls a cached value bounds it.
+        cx, cy, c = self._clearance_cache
+        bound = c - math.hypot(x_m - cx, y_m - cy)
+        if bound > radius_m + 0.02:
+            return bound
+        c = scene.clearance_m(x_m, y_m)
+        self._clearance_cache = (x_m, y_m, c)
+        return c
+
+    def step(self, t_s: float, dt_s: float, scene: Scene, circles: np.ndarray | None) -> None:
         """Advance from sim time `t_s` by `dt_s`: controller, motion with collisions, odometry, sonar, SIP."""
         if (
             self.link_active
@@ -241,9 +252,13 @@ class SimRobot:
         blocked = False
         if v != 0.0:
             radius = self.model.radius_m
-            new_clear = point_clearance_m(nx, ny, segments, circles)
+            new_clear = min(
+                self._static_clearance_m(nx, ny, scene, radius), circles_clearance_m(nx, ny, circles)
+            )
             if new_clear < radius:
-                old_clear = point_clearance_m(self.x_m, self.y_m, segments, circles)
+                old_clear = min(
+                    scene.clearance_m(self.x_m, self.y_m), circles_clearance_m(self.x_m, self.y_m, circles)
+                )
                 blocked = new_clear < old_clear - 1e-9
         if blocked:
             self.v_mps = v = 0.0
@@ -256,7 +271,7 @@ class SimRobot:
             self._cmd.move_remaining_m -= v * dt_s
         t_end = t_s + dt_s
         if self.sonar_enabled:
-            readings = self.sonar_ring.fire(t_end, (self.x_m, self.y_m, self.theta_rad), segments, circles)
+            readings = self.sonar_ring.fire(t_end, (self.x_m, self.y_m, self.theta_rad), scene, circles)
             for r in readings:
                 self.latest_sonar[r.index] = r
             self._pending_sonar.extend(readings)
@@ -311,6 +326,7 @@ class SimRobot:
     def set_true_pose(self, x_m: float, y_m: float, theta_rad: float) -> None:
         """Teleport (SIM_SET_POSE); velocities and odometry are kept."""
         self.x_m, self.y_m, self.theta_rad = x_m, y_m, wrap_angle(theta_rad)
+        self._clearance_cache = (0.0, 0.0, -math.inf)
 
     @property
     def last_seq(self) -> int:

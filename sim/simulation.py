@@ -2,7 +2,7 @@
 
 `Simulation` is the lockstep API (advance by dt, read sonar / odometry / frames, set commands) the evaluation
 harness uses; `RealtimeRunner` drives the very same `Simulation.step` from the wall clock (× rate) for
-`intercept sim`. Physics runs at a fixed internal step (`physics_dt_s`, 10 ms), whatever dt the caller asks
+`intercept sim`. Physics runs at a fixed internal step (`physics_dt_s`, 20 ms = 50 Hz), whatever dt the caller asks
 for, so both modes produce the same motion.
 """
 
@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from schemas.robot_model import robot_model
-from sim.geometry import point_clearance_m, world_segments
+from sim.geometry import Scene, world_segments
 from sim.robot import SimRobot
 from sim.world import World, load_world
 
@@ -29,13 +29,14 @@ class Simulation:
     """A world stepped in fixed physics steps; thread-safe through `lock` (held by `step`)."""
 
     def __init__(
-        self, world: World | str | Path, seed: int = 0, physics_dt_s: float = 0.01, sip_period_s: float = 0.1
+        self, world: World | str | Path, seed: int = 0, physics_dt_s: float = 0.02, sip_period_s: float = 0.1
     ) -> None:
         self.world = world if isinstance(world, World) else load_world(world)
         self.seed = seed
         self.physics_dt_s = physics_dt_s
         self.lock = threading.RLock()
         self.segments = world_segments(self.world, include_clutter=True)
+        self.scene = Scene(self.segments)
         root = np.random.SeedSequence([self.world.seed, seed])
         child = root.spawn(len(self.world.robots))
         self.robots: dict[str, SimRobot] = {}
@@ -81,7 +82,7 @@ class Simulation:
             obstacles = circles
             if others:
                 obstacles = np.vstack([circles, np.asarray(others)]) if len(circles) else np.asarray(others)
-            robot.step(t, dt, self.segments, obstacles)
+            robot.step(t, dt, self.scene, obstacles)
         self._steps += 1
 
     # ---------------------------------------------------------------------------------------- people
@@ -149,7 +150,7 @@ class Simulation:
         for solid in self.world.solids:
             if points_in_polygon(np.array([[x_m, y_m]]), np.asarray(solid.polygon))[0]:
                 return False
-        return point_clearance_m(x_m, y_m, self.segments) >= radius
+        return self.scene.clearance_m(x_m, y_m) >= radius
 
     # ---------------------------------------------------------------------------------------- cameras
     def robot_bodies(self) -> list[Any]:

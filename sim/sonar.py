@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from schemas.robot_model import RobotModel, SonarUnit
-from sim.geometry import ray_cast
+from sim.geometry import Scene
 from sim.world import SonarBehaviour
 
 
@@ -48,7 +48,10 @@ class SonarRing:
         self.arrays: list[list[SonarUnit]] = [groups[k] for k in sorted(groups)]
         self._next_in_array = [0] * len(self.arrays)
         self._next_fire_t_s = self.cycle_s
-        self._by_index = {u.index: u for u in units}
+        self._row = {u.index: i for i, u in enumerate(units)}
+        self._ux = np.array([u.x_m for u in units])
+        self._uy = np.array([u.y_m for u in units])
+        self._heading = np.array([u.heading_rad for u in units])
         half = model.sonar_cone_rad / 2
         self._ray_offsets_rad = (
             np.linspace(-half, half, behaviour.rays) if behaviour.rays > 1 else np.zeros(1, dtype=np.float64)
@@ -64,7 +67,7 @@ class SonarRing:
         self,
         t_s: float,
         pose: tuple[float, float, float],
-        segments: np.ndarray,
+        scene: Scene,
         circles: np.ndarray | None,
     ) -> list[SonarReading]:
         """All firings due up to sim time `t_s`, measured from `pose` (x m, y m, theta rad)."""
@@ -76,38 +79,39 @@ class SonarRing:
             self._next_fire_t_s += self.cycle_s
         if not due:
             return []
-        ranges = self.measure([u for u, _ in due], pose, segments, circles)
+        ranges = self.measure([u for u, _ in due], pose, scene, circles)
         return [SonarReading(u.index, float(r), t) for (u, t), r in zip(due, ranges, strict=True)]
 
     def measure(
         self,
         units: list[SonarUnit],
         pose: tuple[float, float, float],
-        segments: np.ndarray,
+        scene: Scene,
         circles: np.ndarray | None,
         noisy: bool = True,
     ) -> np.ndarray:
         """Ranges (m) the given transducers read from `pose`; `noisy=False` gives the noise-free echo."""
         x, y, th = pose
         c, s = math.cos(th), math.sin(th)
-        ux = np.array([u.x_m for u in units])
-        uy = np.array([u.y_m for u in units])
-        heading = np.array([u.heading_rad for u in units]) + th
-        ox, oy = x + c * ux - s * uy, y + s * ux + c * uy
+        rows = [self._row[u.index] for u in units]
+        ux, uy, heading = self._ux[rows], self._uy[rows], self._heading[rows] + th
         k = len(self._ray_offsets_rad)
         angles = (heading[:, None] + self._ray_offsets_rad[None, :]).ravel()
-        origins = np.column_stack([np.repeat(ox, k), np.repeat(oy, k)])
-        dirs = np.column_stack([np.cos(angles), np.sin(angles)])
-        dist, cos_inc = ray_cast(origins, dirs, segments, circles)
+        origins = np.empty((len(angles), 2))
+        origins[:, 0] = np.repeat(x + c * ux - s * uy, k)
+        origins[:, 1] = np.repeat(y + s * ux + c * uy, k)
+        dirs = np.empty((len(angles), 2))
+        dirs[:, 0] = np.cos(angles)
+        dirs[:, 1] = np.sin(angles)
+        dist, cos_inc = scene.ray_cast(origins, dirs, circles)
         dist = np.where(cos_inc >= self._cos_max_incidence, dist, np.inf).reshape(len(units), k)
         echo = dist.min(axis=1)
         max_r, min_r = self.model.sonar_max_range_m, self.model.sonar_min_range_m
         if noisy:
             b = self.behaviour
             n = len(units)
+            draws = self.rng.random((3, n))
             echo = echo + self.rng.normal(0.0, 1.0, n) * (b.sigma_m + b.sigma_rel * np.minimum(echo, max_r))
-            lost = self.rng.random(n) < b.p_max_range
-            short = self.rng.random(n) < b.p_short
-            echo = np.where(lost, np.inf, echo)
-            echo = np.where(short, self.rng.uniform(min_r, max_r, n), echo)
-        return np.clip(np.nan_to_num(echo, nan=max_r, posinf=max_r), min_r, max_r)
+            echo = np.where(draws[0] < b.p_max_range, np.inf, echo)
+            echo = np.where(draws[1] < b.p_short, min_r + draws[2] * (max_r - min_r), echo)
+        return np.clip(np.where(np.isfinite(echo), echo, max_r), min_r, max_r)
