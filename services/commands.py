@@ -94,10 +94,14 @@ def _parser() -> argparse.ArgumentParser:
 
 def run_cli(argv: list[str]) -> int:
     """Parse `argv` and run the chosen sub-command."""
-    args = _parser().parse_args(argv)
     from services.runtime.bus import BusError
     from services.runtime.service import configure_logging
 
+    direct = _direct_part(argv)
+    if direct is not None:  # the part parses its own options (and answers its own --help)
+        configure_logging("INFO")
+        return _call_part(*direct)
+    args = _parser().parse_args(argv)
     configure_logging(args.log_level)
     handler = _COMMANDS[args.command]
     try:
@@ -126,7 +130,7 @@ def _service(args: argparse.Namespace) -> int:
 
 
 def _sim(args: argparse.Namespace) -> int:
-    return _call_part("sim.cli", args.args)
+    return _call_part(_PART_COMMANDS["sim"], args.args)
 
 
 def _schemas(args: argparse.Namespace) -> int:
@@ -226,11 +230,29 @@ def _call_part(module_name: str, argv: list[str]) -> int:
 
 
 def _record(args: argparse.Namespace) -> int:
-    return _call_part("services.recorder.record", args.args)
+    return _call_part(_PART_COMMANDS["record"], args.args)
 
 
 def _replay(args: argparse.Namespace) -> int:
-    return _call_part("services.recorder.replay", args.args)
+    return _call_part(_PART_COMMANDS["replay"], args.args)
+
+
+_PART_COMMANDS = {
+    "sim": "sim.cli",
+    "record": "services.recorder.record",
+    "replay": "services.recorder.replay",
+}
+
+
+def _direct_part(argv: list[str]) -> tuple[str, list[str]] | None:
+    """(module, its argv) when the command hands its options to a part: `sim ...`, `bench PART ...`."""
+    if argv and argv[0] in _PART_COMMANDS:
+        return _PART_COMMANDS[argv[0]], argv[1:]
+    if len(argv) >= 2 and argv[0] in ("bench", "eval") and argv[1] != "all":
+        table = BENCHES if argv[0] == "bench" else EVALS
+        if argv[1] in table:
+            return table[argv[1]], argv[2:]
+    return None
 
 
 _COMMANDS = {

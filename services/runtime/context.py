@@ -97,7 +97,9 @@ class ServiceContext:
         latest_only: bool = False,
         max_payload_bytes: int | None = None,
     ) -> zenoh.Subscriber:
-        """Run `handler(message, key)` on the worker thread for each valid sample on `key_expr`."""
+        """Run `handler(message, key)` on the worker thread for each valid sample on `key_expr`.
+
+        `latest_only`: while the worker is busy, keep only the newest sample of each key."""
         limit = max_payload_bytes if max_payload_bytes is not None else default_max_bytes(model)
 
         def work(key: str, payload: bytes) -> None:
@@ -110,21 +112,22 @@ class ServiceContext:
             self._run(handler, message, key)
 
         if latest_only:
-            slot: dict[str, tuple[str, bytes]] = {}
+            # The newest payload per key (a wildcard subscription covers many cameras: one slot each).
+            slots: dict[str, bytes] = {}
             slot_lock = threading.Lock()
 
-            def take_latest() -> None:
+            def take_latest(key: str) -> None:
                 with slot_lock:
-                    item = slot.pop("latest", None)
-                if item is not None:
-                    work(*item)
+                    payload = slots.pop(key, None)
+                if payload is not None:
+                    work(key, payload)
 
             def on_raw(key: str, payload: bytes) -> None:
                 with slot_lock:
-                    pending = "latest" in slot
-                    slot["latest"] = (key, payload)
+                    pending = key in slots
+                    slots[key] = payload
                 if not pending:
-                    self._enqueue(take_latest, key)
+                    self._enqueue(lambda: take_latest(key), key)
         else:
 
             def on_raw(key: str, payload: bytes) -> None:
