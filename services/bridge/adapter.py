@@ -17,7 +17,7 @@ from schemas.messages import EStop, EventKind, Odometry, Sonar, VelocityCommand
 from schemas.robot_model import robot_model
 from services.bridge import arcos, core
 from services.bridge.link import ArcosLink, Handshake, LinkSupervisor
-from services.bridge.sip import SipError, parse_config, parse_sip
+from services.bridge.sip import SipDecoder, SipError, parse_config
 from services.runtime import ServiceContext, ServiceSettings
 
 SERVICE = "bridge"
@@ -61,6 +61,7 @@ class Bridge:
         self.ctx = ctx
         self.settings = settings
         self.model = robot_model(settings.model)
+        self.decoder = SipDecoder(self.model)
         self.robot_id = settings.robot_id or ctx.instance_id
         self.source = settings.port
         self.odom_pub = ctx.publisher(ctx.keys.odom(self.robot_id), Odometry)
@@ -144,7 +145,7 @@ class Bridge:
     def on_sip(self, data: bytes, received_ns: int) -> None:
         """One SIP: odometry and sonar out, stamped at receipt."""
         try:
-            sip = parse_sip(data, self.model)
+            sip = self.decoder.decode(data)
         except SipError as exc:
             self.ctx.count_drop(self.source, f"SIP: {exc}")
             return

@@ -59,7 +59,8 @@ def checksum(body: bytes | bytearray | memoryview) -> int:
     """The ARCOS checksum of `body` (type byte + data): big-endian 16-bit word sum, odd byte XORed in."""
     n = len(body)
     even = n & ~1
-    c = sum(struct.unpack_from(f">{even // 2}H", body)) & 0xFFFF if even else 0
+    # sum of big-endian words = 256 * (sum of high bytes) + (sum of low bytes), modulo 2^16
+    c = ((sum(body[0:even:2]) << 8) + sum(body[1:even:2])) & 0xFFFF
     if n & 1:
         c ^= body[n - 1]
     return c
@@ -249,16 +250,12 @@ class PacketParser:
             if end > n:
                 pos = start
                 break
-            body = memoryview(buf)[start + 3 : end - 2]
-            expected = (buf[end - 2] << 8) | buf[end - 1]
-            good = checksum(body) == expected
-            if good:
-                out.append(Packet(body[0], bytes(body[1:])))
-                body.release()
+            body = bytes(buf[start + 3 : end - 2])
+            if checksum(body) == (buf[end - 2] << 8) | buf[end - 1]:
+                out.append(Packet(body[0], body[1:]))
                 self.stats.packets += 1
                 pos = end
             else:
-                body.release()
                 self.stats.bad_checksum += 1
                 self._note("bad checksum")
                 self.stats.garbage_bytes += 1

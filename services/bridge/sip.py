@@ -17,7 +17,10 @@ SIP_MIN_BYTES = 19  # fields 1-11 with a sonar count of 0
 _FIXED = struct.Struct(
     "<HHhhhBHhHBB"
 )  # XPOS YPOS THPOS LVEL RVEL BATTERY STALLBUMP CONTROL FLAGS COMPASS NSONAR
-_SONAR = struct.Struct("<BH")
+_U16 = struct.Struct("<H")
+_S16 = struct.Struct("<h")
+_TWO_PI = 2.0 * math.pi
+_TENTH_DEG_RAD = math.pi / 1800.0
 
 FLAG_MOTORS_ON = 0x0001
 FLAG_SONAR_MASK = 0x001E
@@ -33,7 +36,7 @@ def wrap_angle(theta_rad: float) -> float:
     return (theta_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Sip:
     """One standard SIP. Positions stay in raw 15-bit counts: only the integrator may unwrap them."""
 
@@ -56,67 +59,84 @@ class Sip:
     charge_state: int | None = None
 
 
+class SipDecoder:
+    """Decodes SIPs for one robot model (its conversion factors and sonar numbers, looked up once)."""
+
+    def __init__(self, model: RobotModel) -> None:
+        self.model = model
+        self.known_sonars = frozenset(s.index for s in model.sonars)
+        self._range_conv_m = model.range_conv_mm_per_unit / 1000.0
+        self._vel_conv_m = model.vel_conv / 1000.0
+        self._diff = model.vel_conv / 2.0 * model.diff_conv
+        self._angle_conv = model.angle_conv_rad_per_unit
+        self._sonar_structs: dict[int, struct.Struct] = {}
+
+    def decode(self, data: bytes) -> Sip:
+        """Decode a SIP's data (the bytes after the 0x32/0x33 type byte); raises `SipError` if malformed."""
+        n = len(data)
+        if n < SIP_MIN_BYTES:
+            raise SipError(f"SIP of {n} bytes is shorter than the {SIP_MIN_BYTES} required")
+        x, y, th, lvel, rvel, battery_dv, stall_bump, _control, flags, _compass, n_sonar = _FIXED.unpack_from(
+            data
+        )
+        pos = SIP_MIN_BYTES
+        end = pos + 3 * n_sonar
+        if end > n:
+            raise SipError(f"SIP says {n_sonar} sonar readings but has room for {(n - pos) // 3}")
+        ranges: dict[int, float] = {}
+        if n_sonar:
+            st = self._sonar_structs.get(n_sonar)
+            if st is None:
+                st = self._sonar_structs[n_sonar] = struct.Struct("<" + "BH" * n_sonar)
+            flat = st.unpack_from(data, pos)
+            numbers = flat[0::2]
+            if not self.known_sonars.issuperset(numbers):
+                bad = sorted(set(numbers) - self.known_sonars)
+                raise SipError(
+                    f"SIP sonar number {bad[0]} is not one of the model's {len(self.known_sonars)}"
+                )
+            conv = self._range_conv_m
+            ranges = {number: value * conv for number, value in zip(numbers, flat[1::2], strict=True)}
+        # Optional trailing fields (#13 on), each read only if its bytes are there, as ARIA does.
+        rest = n - end
+        battery_x10 = charge_state = rotvel_tenth_deg = None
+        if rest >= 7:  # GRIPSTATE ANPORT ANALOG DIGIN DIGOUT, then BATTERYX10
+            (battery_x10,) = _U16.unpack_from(data, end + 5)
+            if rest >= 8:
+                charge_state = data[end + 7]
+            if rest >= 10:
+                (rotvel_tenth_deg,) = _S16.unpack_from(data, end + 8)
+        left_mps = lvel * self._vel_conv_m
+        right_mps = rvel * self._vel_conv_m
+        if rotvel_tenth_deg is not None:
+            omega = rotvel_tenth_deg * _TENTH_DEG_RAD
+        else:
+            omega = (rvel - lvel) * self._diff
+        lo, hi = stall_bump & 0xFF, stall_bump >> 8
+        return Sip(
+            x & 0x7FFF,
+            y & 0x7FFF,
+            (th * self._angle_conv + math.pi) % _TWO_PI - math.pi,
+            left_mps,
+            right_mps,
+            (left_mps + right_mps) / 2.0,
+            omega,
+            (battery_x10 if battery_x10 is not None else battery_dv) / 10.0,
+            bool(lo & 1),
+            bool(hi & 1),
+            hi >> 1,
+            lo >> 1,
+            bool(flags & FLAG_MOTORS_ON),
+            bool(flags & FLAG_SONAR_MASK),
+            bool(flags & FLAG_ESTOP),
+            ranges,
+            charge_state,
+        )
+
+
 def parse_sip(data: bytes, model: RobotModel) -> Sip:
-    """Decode a SIP's data (the bytes after the 0x32/0x33 type byte) with `model`'s conversion factors."""
-    if len(data) < SIP_MIN_BYTES:
-        raise SipError(f"SIP of {len(data)} bytes is shorter than the {SIP_MIN_BYTES} required")
-    (x, y, th, lvel, rvel, battery_dv, stall_bump, _control, flags, _compass, n_sonar) = _FIXED.unpack_from(
-        data
-    )
-    pos = _FIXED.size
-    if pos + n_sonar * _SONAR.size > len(data):
-        raise SipError(f"SIP says {n_sonar} sonar readings but has room for {(len(data) - pos) // 3}")
-    known = _sonar_indices(model)
-    ranges: dict[int, float] = {}
-    range_conv_m = model.range_conv_mm_per_unit / 1000.0
-    for _ in range(n_sonar):
-        number, value = _SONAR.unpack_from(data, pos)
-        pos += _SONAR.size
-        if number not in known:
-            raise SipError(f"SIP sonar number {number} is not one of the model's {len(known)}")
-        ranges[number] = value * range_conv_m
-    # Optional trailing fields (#13 on), each read only if its bytes are there, as ARIA does.
-    rest = len(data) - pos
-    battery_x10: int | None = None
-    charge_state: int | None = None
-    rotvel_tenth_deg: int | None = None
-    if rest >= 5 + 2:  # GRIPSTATE ANPORT ANALOG DIGIN DIGOUT, then BATTERYX10
-        (battery_x10,) = struct.unpack_from("<H", data, pos + 5)
-        if rest >= 8:
-            charge_state = data[pos + 7]
-        if rest >= 10:
-            (rotvel_tenth_deg,) = struct.unpack_from("<h", data, pos + 8)
-    vel_conv_m = model.vel_conv / 1000.0
-    left_mps = lvel * vel_conv_m
-    right_mps = rvel * vel_conv_m
-    if rotvel_tenth_deg is not None:
-        omega = math.radians(rotvel_tenth_deg / 10.0)
-    else:
-        omega = (rvel - lvel) * model.vel_conv / 2.0 * model.diff_conv
-    lo, hi = stall_bump & 0xFF, stall_bump >> 8
-    return Sip(
-        x_counts=x & 0x7FFF,
-        y_counts=y & 0x7FFF,
-        theta_rad=wrap_angle(th * model.angle_conv_rad_per_unit),
-        left_mps=left_mps,
-        right_mps=right_mps,
-        v_mps=(left_mps + right_mps) / 2.0,
-        omega_radps=omega,
-        battery_v=(battery_x10 if battery_x10 is not None else battery_dv) / 10.0,
-        left_stall=bool(lo & 1),
-        right_stall=bool(hi & 1),
-        front_bumpers=hi >> 1,
-        rear_bumpers=lo >> 1,
-        motors_enabled=bool(flags & FLAG_MOTORS_ON),
-        sonar_on=bool(flags & FLAG_SONAR_MASK),
-        estop_pressed=bool(flags & FLAG_ESTOP),
-        sonar_ranges_m=ranges,
-        charge_state=charge_state,
-    )
-
-
-def _sonar_indices(model: RobotModel) -> frozenset[int]:
-    return frozenset(s.index for s in model.sonars)
+    """Decode one SIP's data with `model`'s conversion factors (see `SipDecoder` to decode many)."""
+    return SipDecoder(model).decode(data)
 
 
 @dataclass(frozen=True, slots=True)
