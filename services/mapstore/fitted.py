@@ -29,7 +29,7 @@ class FitConfig:
 
     robust_method: str = "RANSAC"  # or "LMEDS"
     ransac_thresh_m: float = 0.25  # findHomography's threshold is in destination units: metres here
-    spline_cell_px: int = 16  # residuals are averaged per cell before the spline
+    spline_cell_px: int = 24  # residuals are averaged per cell before the spline
     spline_smoothing: float = 1e-2  # per cell, divided by the cell's sample count
     grid_px: int = 8  # the spline is sampled on this pixel grid
     inlier_sigmas: float = 4.0  # final inliers: |residual| < max(k · robust sigma, floor)
@@ -299,7 +299,7 @@ def fit_model(
     lo = g_in.min(axis=0)
     hi = g_in.max(axis=0)
     span = float(max(hi[0] - lo[0], hi[1] - lo[1], 0.1))
-    step = span / 150.0
+    step = span / 100.0
     lo = lo - 10 * step
     hi = hi + 10 * step
     rbf = fit_residual(g_in, pres, cell_keys[inl], span, cfg.spline_smoothing)

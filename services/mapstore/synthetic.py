@@ -8,6 +8,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from schemas.messages import Detections, Message, PoseEstimate, RobotSighting
 from sim.world import CameraSpec
 
 
@@ -104,3 +105,72 @@ def floor_pixels(
     ok = np.isfinite(xy).all(axis=1)
     ok[ok] = (xy[ok, 0] > x0) & (xy[ok, 0] < x1) & (xy[ok, 1] > y0) & (xy[ok, 1] < y1)
     return uv[ok], xy[ok]
+
+
+def feed(
+    cam: CameraSpec,
+    n: int = 4500,
+    seed: int = 0,
+    dt_s: float = 1 / 15,
+    pixel_sigma: float = 0.7,
+    pose_sigma_m: float = 0.01,
+    wrong_frac: float = 0.0,
+    robot_id: str = "r1",
+    radius_m: float = 0.25,
+    t0_ns: int = 1_000_000_000,
+    bounds=(0.3, 7.7, 0.3, 5.7),
+) -> tuple[list[Message], np.ndarray]:
+    """Poses and detections of a robot wandering in view: (messages in stamp order, N x 2 true centres).
+
+    Each frame has a pose (centre + noise, converged) and, when the whole footprint is in view, a confident
+    sighting at the footprint's lowest pixel + noise. `wrong_frac` of the sightings are replaced by a wrong
+    blob: a random other floor pixel, still marked confident (a person the detector took for the robot).
+    """
+    rng = np.random.default_rng(seed)
+    centres = wander(n, dt_s, bounds=bounds, seed=seed)
+    uv, ok = contact_pixels(cam, centres, radius_m)
+    uv = uv + rng.normal(0, pixel_sigma, uv.shape)
+    wrong = rng.random(n) < wrong_frac
+    uv[wrong] = np.column_stack(
+        [rng.uniform(0, cam.width - 1, n), rng.uniform(cam.height * 0.3, cam.height - 1, n)]
+    )[wrong]
+    uv = np.clip(uv, 0, [cam.width - 1, cam.height - 1])
+    poses = centres + rng.normal(0, pose_sigma_m, centres.shape)
+    cov = (pose_sigma_m**2, 0.0, 0.0, 0.0, pose_sigma_m**2, 0.0, 0.0, 0.0, 0.01)
+    msgs: list[Message] = []
+    for i in range(n):
+        stamp = t0_ns + int(round(i * dt_s * 1e9))
+        msgs.append(
+            PoseEstimate(
+                stamp_ns=stamp,
+                robot_id=robot_id,
+                map_id="synthetic",
+                x_m=float(poses[i, 0]),
+                y_m=float(poses[i, 1]),
+                theta_rad=0.0,
+                covariance=cov,
+                converged=True,
+                confidence=0.9,
+                n_particles=500,
+            )
+        )
+        if ok[i]:
+            msgs.append(
+                Detections(
+                    stamp_ns=stamp,
+                    cam_id=cam.id,
+                    frame_seq=i,
+                    width=cam.width,
+                    height=cam.height,
+                    model_state="ready",
+                    foreground_frac=0.01,
+                    robot=RobotSighting(
+                        track_id=1,
+                        robot_id=robot_id,
+                        contact=(float(uv[i, 0]), float(uv[i, 1])),
+                        confidence=0.9,
+                        confident=True,
+                    ),
+                )
+            )
+    return msgs, centres

@@ -1,0 +1,107 @@
+"""Both lookup methods against a known camera (distortion, tilt) on held-out floor pixels."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from services.mapstore import synthetic
+from tests.mapstore.helpers import click_errors, fed_store
+
+
+@pytest.fixture(scope="module")
+def clean(tmp_path_factory):
+    ms, cam = fed_store(tmp_path_factory.mktemp("clean") / "s.db")
+    yield ms, cam
+    ms.store.close()
+
+
+@pytest.fixture(scope="module")
+def wrong_blobs(tmp_path_factory):
+    ms, cam = fed_store(tmp_path_factory.mktemp("wrong") / "s.db", wrong_frac=0.10, seed=2)
+    yield ms, cam
+    ms.store.close()
+
+
+def test_fitted_table_is_accurate_to_centimetres_on_floor_pixels(clean):
+    ms, cam = clean
+    err, answered = click_errors(ms, cam, "fitted")
+    assert answered > 0.6
+    assert np.median(err) < 0.02
+    assert np.percentile(err, 95) < 0.05
+
+
+def test_bucket_table_answers_near_samples_with_the_published_averaging(clean):
+    ms, cam = clean
+    err, answered = click_errors(ms, cam, "buckets")
+    assert answered > 0.6
+    # The 20 px disc average is biased where samples are sparse and one-sided; it is still a usable table.
+    assert np.median(err) < 0.2
+
+
+def test_default_method_is_chosen_by_held_out_error(clean):
+    ms, _ = clean
+    h = ms.tables["cam0"].heldout
+    assert h["default"] == (
+        "fitted" if h["fitted_heldout_median_m"] <= h["buckets_heldout_median_m"] else "buckets"
+    )
+    assert ms.tables["cam0"].default_method == h["default"]
+
+
+def test_fitted_table_survives_ten_percent_wrong_blobs(wrong_blobs):
+    ms, cam = wrong_blobs
+    assert ms.rejections().total() == 0  # wrong blobs pass the gates: only the robust fit can catch them
+    err, _ = click_errors(ms, cam, "fitted")
+    assert np.median(err) < 0.02
+    assert np.percentile(err, 95) < 0.06
+
+
+def test_uncertainty_grows_with_the_actual_error(clean):
+    ms, cam = clean
+    uv, truth = synthetic.floor_pixels(cam, 8)
+    est, sigma = ms.tables["cam0"].pixel_to_ground_many(uv, "fitted")
+    err = np.hypot(*(est - truth).T)
+    ok = np.isfinite(err)
+    assert np.all(sigma[ok] > 0)
+    # A 1-sigma that covers the error most of the time (it includes the samples' own noise: conservative).
+    assert np.mean(err[ok] <= 2 * sigma[ok]) > 0.9
+
+
+def test_ground_to_pixel_finds_where_the_robot_contact_appears(clean):
+    ms, cam = clean
+    rng = np.random.default_rng(5)
+    pts = np.column_stack([rng.uniform(1, 7, 200), rng.uniform(1, 5, 200)])
+    uv_true, ok = synthetic.project(cam, np.column_stack([pts, np.zeros(len(pts))]))
+    errs = []
+    for (x, y), p, good in zip(pts, uv_true, ok, strict=True):
+        a = ms.ground_to_pixel("cam0", x, y, "fitted")
+        if good and a.known:
+            errs.append(np.hypot(a.point[0] - p[0], a.point[1] - p[1]))
+    assert len(errs) > 100
+    assert np.median(errs) < 1.5
+
+
+def test_lookups_outside_the_wandered_area_are_unknown(tmp_path):
+    # The robot only wanders the left half of the room; the right half is seen but never visited.
+    ms, cam = fed_store(tmp_path / "s.db", n=3000, bounds=(0.3, 3.5, 0.3, 5.7))
+    uv, truth = synthetic.floor_pixels(cam, 8)
+    far = truth[:, 0] > 4.5  # at least 1 m beyond every sample's ground point
+    assert far.sum() > 200
+    for method in ("fitted", "buckets"):
+        est, _ = ms.tables["cam0"].pixel_to_ground_many(uv[far], method)
+        assert np.isnan(est).all(), method
+        a = ms.pixel_to_ground("cam0", float(uv[far][0, 0]), float(uv[far][0, 1]), method)
+        assert not a.known and a.point is None and a.reason
+    assert not ms.ground_to_pixel("cam0", 6.5, 3.0).known
+    # What it does answer is no guess: errors stay small everywhere it answers.
+    err, _ = click_errors(ms, cam, "fitted")
+    assert np.percentile(err, 99) < 0.08
+    ms.store.close()
+
+
+def test_too_few_samples_give_unknown_not_a_guess(tmp_path):
+    ms, _ = fed_store(tmp_path / "s.db", n=10)
+    a = ms.pixel_to_ground("cam0", 320, 400)
+    assert not a.known and "not learned" in a.reason
+    assert not ms.pixel_to_ground("nocam", 1, 1).known
+    ms.store.close()

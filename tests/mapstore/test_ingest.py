@@ -1,0 +1,152 @@
+"""Pairing by stamp and the gates: bad samples are counted by reason and never stored."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from schemas.messages import Detections, PoseEstimate, RobotSighting
+from services.mapstore import synthetic
+from services.mapstore.core import CoreConfig, MapStore
+from services.mapstore.ingest import IngestConfig
+from services.mapstore.storage import SampleStore
+
+MS = 1_000_000
+
+
+def pose(
+    stamp_ns: int, x: float = 2.0, y: float = 3.0, converged: bool = True, robot: str = "r1"
+) -> PoseEstimate:
+    return PoseEstimate(
+        stamp_ns=stamp_ns,
+        robot_id=robot,
+        map_id="m",
+        x_m=x,
+        y_m=y,
+        theta_rad=0.0,
+        covariance=(1e-4, 0, 0, 0, 1e-4, 0, 0, 0, 1e-3),
+        converged=converged,
+        confidence=0.8 if converged else 0.1,
+        n_particles=300,
+    )
+
+
+def det(stamp_ns: int, u: float = 300.0, v: float = 400.0, confident: bool = True, robot: str | None = "r1"):
+    sighting = RobotSighting(track_id=1, robot_id=robot, contact=(u, v), confidence=0.9, confident=confident)
+    return Detections(
+        stamp_ns=stamp_ns,
+        cam_id="cam0",
+        frame_seq=1,
+        width=640,
+        height=480,
+        model_state="ready",
+        foreground_frac=0.02,
+        robot=sighting,
+    )
+
+
+def bad_pixel_det(stamp_ns: int, u: float, v: float) -> Detections:
+    """A Detections whose contact holds a value the bus schema would refuse (built around validation)."""
+    d = det(stamp_ns)
+    s = RobotSighting.model_construct(
+        track_id=1, robot_id="r1", contact=(u, v), confidence=0.9, confident=True
+    )
+    return Detections.model_construct(**{**dict(d), "robot": s})
+
+
+@pytest.fixture
+def store(tmp_path):
+    ms = MapStore(SampleStore(tmp_path / "s.db"), CoreConfig(ingest=IngestConfig(max_skew_ns=50 * MS)))
+    yield ms
+    ms.store.close()
+
+
+def test_sighting_pairs_with_interpolated_pose_between_stamps(store):
+    out = store.ingest([pose(0, x=1.0, y=1.0), det(25 * MS), pose(50 * MS, x=2.0, y=3.0)])
+    assert len(out) == 1
+    assert out[0].robot_x == pytest.approx(1.5) and out[0].robot_y == pytest.approx(2.0)
+    assert store.store.count() == 1
+
+
+def test_sighting_waits_for_a_later_pose_and_pairs_with_the_nearest(store):
+    assert store.ingest([pose(0, x=1.0), det(40 * MS)]) == []  # waiting for a pose at or after 40 ms
+    out = store.ingest([pose(200 * MS, x=9.0)])  # later pose beyond the skew: the earlier one is nearest
+    assert len(out) == 1 and out[0].robot_x == pytest.approx(1.0)
+
+
+def test_sighting_without_pose_within_skew_is_rejected(store):
+    store.ingest([pose(0), det(100 * MS), pose(200 * MS)])
+    assert store.rejections()["no_pose_within_skew"] == 1
+    assert store.store.count() == 0
+
+
+def test_unconverged_pose_is_rejected_and_counted(store):
+    store.ingest([pose(0, converged=False), det(0), pose(10 * MS, converged=False)])
+    store.ingest([pose(20 * MS), det(30 * MS), pose(40 * MS, converged=False)])  # one of the bracketing poses
+    assert store.rejections()["pose_not_converged"] == 2
+    assert store.store.count() == 0
+
+
+def test_unconfident_sighting_is_rejected_and_counted(store):
+    store.ingest([pose(0), det(0, confident=False)])
+    assert store.rejections()["blob_not_confident"] == 1
+    assert store.store.count() == 0
+
+
+@pytest.mark.parametrize(
+    ("u", "v", "reason"),
+    [
+        (float("nan"), 100.0, "non_finite_pixel"),
+        (100.0, float("inf"), "non_finite_pixel"),
+        (-1.0, 100.0, "pixel_outside_image"),
+        (100.0, 480.0, "pixel_outside_image"),
+        (640.5, 10.0, "pixel_outside_image"),
+    ],
+)
+def test_bad_pixels_are_rejected_and_counted(store, u, v, reason):
+    store.ingest([pose(0), bad_pixel_det(0, u, v)])
+    assert store.rejections()[reason] == 1
+    assert store.store.count() == 0
+
+
+def test_non_finite_pose_is_rejected_and_counted(store):
+    p = PoseEstimate.model_construct(**{**dict(pose(0)), "x_m": float("nan")})
+    store.ingest([p, det(0)])
+    store.flush()  # no later pose comes: the waiting sighting is resolved with what there is
+    assert store.rejections()["non_finite_pose"] == 1
+    assert store.rejections()["no_pose_within_skew"] == 1  # so the sighting found no usable pose
+    assert store.store.count() == 0
+
+
+def test_sighting_without_robot_id_needs_exactly_one_robot(store):
+    store.ingest([pose(0, robot="r1"), pose(0, robot="r2"), det(0, robot=None)])
+    assert store.rejections()["robot_ambiguous"] == 1
+    assert store.store.count() == 0
+
+
+def test_image_size_change_is_rejected(store):
+    store.ingest([pose(0), det(0)])
+    d = det(10 * MS, u=100.0, v=100.0).model_copy(update={"width": 320, "height": 240})
+    store.ingest([pose(10 * MS), d])
+    assert store.rejections()["image_size_changed"] == 1
+    assert store.store.count() == 1
+
+
+def test_near_edge_shift_moves_samples_to_the_point_the_contact_pixel_sees(tmp_path):
+    cam = synthetic.demo_camera()
+    msgs, _ = synthetic.feed(cam, n=1500, seed=3, pixel_sigma=0.0, pose_sigma_m=0.0)
+    ms = MapStore(SampleStore(tmp_path / "s.db"))
+    for k in range(0, len(msgs), 50):
+        ms.ingest(msgs[k : k + 50])
+    ms.tables["cam0"].refit()
+    rows = ms.store.rows("cam0", limit=2000)
+    uv = np.array([(r.u, r.v) for r in rows])
+    centres = np.array([(r.robot_x, r.robot_y) for r in rows])
+    seen = synthetic.pixel_to_floor(cam, uv)  # the floor point each contact pixel truly sees
+    t = ms.tables["cam0"]
+    shifted = centres + 0.25 * t.direction.at_many(uv)
+    assert np.median(np.hypot(*(centres - seen).T)) == pytest.approx(
+        0.25, abs=0.01
+    )  # unshifted: a radius off
+    assert np.median(np.hypot(*(shifted - seen).T)) < 0.01
+    ms.store.close()
