@@ -1,0 +1,245 @@
+"""The simulated camera: geometry matches the camera model, labels are what was drawn, bodies, occlusion,
+shadows, lighting and noise behave like a real fixed camera's."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import cv2
+import numpy as np
+import pytest
+
+from schemas.robot_model import robot_model
+from sim.camera import CameraRenderer, RobotBody
+from sim.world import World
+
+BUMP = {"x_m": 3.2, "y_m": 2.4, "height_m": 0.06, "sigma_m": 0.35}
+MARKERS = [(1.2, 0.9), (3.2, 2.4), (4.8, 1.0), (1.0, 3.6), (5.2, 3.9), (2.6, 1.2), (4.0, 4.4), (5.6, 2.4)]
+CAMERA = {
+    "id": "cam0",
+    "position_m": (0.2, 0.2, 2.7),
+    "look_at_m": (3.4, 2.8, 0.0),
+    "fx": 470.0,
+    "fy": 468.0,
+    "cx": 322.5,
+    "cy": 236.0,
+    "distortion": (-0.28, 0.09, 0.0012, -0.0008, -0.012),
+    "noise_sigma": 3.0,
+}
+
+
+def make_world(markers: bool = True, **lighting) -> World:
+    """A 6 × 5 m room, one corner camera with strong barrel distortion, a table, a short wall, a bump."""
+    return World.model_validate(
+        {
+            "name": "camtest",
+            "prior_map": "unused.map.yaml",
+            "seed": 11,
+            "outline": [(0, 0), (6, 0), (6, 5), (0, 5)],
+            "walls": [{"points": [(4.5, 5.0), (4.5, 3.5)], "height_m": 2.0}],
+            "solids": [{"polygon": [(2.0, 3.0), (2.8, 3.0), (2.8, 3.6), (2.0, 3.6)], "height_m": 0.75}],
+            "floor": {
+                "texture_seed": 4,
+                "tile_m": 0.6,
+                "bumps": [BUMP],
+                "markers": [{"x_m": x, "y_m": y, "radius_m": 0.04} for x, y in MARKERS] if markers else [],
+            },
+            "lighting": {"flicker_amplitude": 0.05, "drift_amplitude": 0.1, **lighting},
+            "people": [{"name": "walker", "path": [(1.0, 4.2), (5.0, 2.2)]}],
+            "robots": [{"id": "r1"}],
+            "cameras": [CAMERA],
+        }
+    )
+
+
+@pytest.fixture(scope="module")
+def world() -> World:
+    return make_world()
+
+
+@pytest.fixture(scope="module")
+def cam(world: World) -> CameraRenderer:
+    return CameraRenderer(world, world.cameras[0], seed=1)
+
+
+def independent_projection(world: World, xy: np.ndarray) -> np.ndarray:
+    """cv2.projectPoints with the spec's K, distortion and pose; floor height from the bump formula."""
+    spec = world.cameras[0]
+    r, t = spec.world_to_camera()
+    z = BUMP["height_m"] * np.exp(
+        -((xy[:, 0] - BUMP["x_m"]) ** 2 + (xy[:, 1] - BUMP["y_m"]) ** 2) / (2 * BUMP["sigma_m"] ** 2)
+    )
+    pts = np.column_stack([xy, z])
+    uv, _ = cv2.projectPoints(pts, cv2.Rodrigues(r)[0], t, spec.camera_matrix(), np.asarray(spec.distortion))
+    return uv.reshape(-1, 2)
+
+
+def p3dx_at(x: float, y: float, theta: float = 0.3) -> RobotBody:
+    return RobotBody("r1", robot_model("p3dx"), x, y, theta, (30, 40, 200))
+
+
+def test_floor_marks_render_where_the_camera_model_projects_their_ground_points(world: World, cam) -> None:
+    plain = CameraRenderer(make_world(markers=False), world.cameras[0], seed=1)
+    with_marks = cam.render(0.0, [], {}, noise=False).image_bgr.astype(np.float64)
+    without = plain.render(0.0, [], {}, noise=False).image_bgr.astype(np.float64)
+    weight = np.abs(with_marks - without).sum(axis=2)
+    expected = independent_projection(world, np.array(MARKERS))
+    got = cam.ground_to_pixel(np.array(MARKERS))
+    inside = np.isfinite(got[:, 0])
+    assert np.allclose(got[inside], expected[inside], atol=1e-6)
+    assert not ((expected[~inside] > 0) & (expected[~inside] < (640, 480))).all(axis=1).any()
+    checked = 0
+    for (x, y), (u, v) in zip(MARKERS, expected, strict=True):
+        if not (15 < u < world.cameras[0].width - 15 and 15 < v < world.cameras[0].height - 15):
+            continue
+        win = weight[int(v) - 12 : int(v) + 13, int(u) - 12 : int(u) + 13]
+        vv, uu = np.mgrid[int(v) - 12 : int(v) + 13, int(u) - 12 : int(u) + 13]
+        assert win.sum() > 0, f"marker at ({x}, {y}) not drawn"
+        cu, cv_ = (win * uu).sum() / win.sum(), (win * vv).sum() / win.sum()
+        assert math.hypot(cu - u, cv_ - v) < 0.5, (
+            f"marker ({x}, {y}) drawn at ({cu:.2f}, {cv_:.2f}), model ({u:.2f}, {v:.2f})"
+        )
+        checked += 1
+    assert checked >= 6
+
+
+def test_the_check_is_sensitive_to_distortion_and_floor_height(world: World) -> None:
+    """The marks above test the full model: ignoring distortion or the bump would miss by pixels."""
+    spec = world.cameras[0]
+    r, t = spec.world_to_camera()
+    rvec = cv2.Rodrigues(r)[0]
+    marks = np.column_stack([np.array(MARKERS), np.zeros(len(MARKERS))])
+    full = independent_projection(world, np.array(MARKERS))
+    no_dist = cv2.projectPoints(marks, rvec, t, spec.camera_matrix(), np.zeros(5))[0].reshape(-1, 2)
+    flat = cv2.projectPoints(marks, rvec, t, spec.camera_matrix(), np.asarray(spec.distortion))[0].reshape(
+        -1, 2
+    )
+    assert np.nanmax(np.hypot(*(full - no_dist).T)) > 10.0
+    assert np.hypot(*(full[1] - flat[1])) > 1.5  # the marker on the bump
+
+
+def test_ground_to_pixel_is_nan_behind_the_camera_and_outside_the_image(cam) -> None:
+    uv = cam.ground_to_pixel(np.array([[-3.0, -3.0], [3.0, 2.5], [60.0, -40.0]]))
+    assert np.isnan(uv[0]).all()
+    assert np.isfinite(uv[1]).all()
+    assert np.isnan(uv[2]).all()
+
+
+def test_labels_are_exactly_the_pixels_the_bodies_changed(world: World, cam) -> None:
+    robot, person = p3dx_at(3.0, 1.6), {"walker": (4.2, 2.6)}
+    empty = cam.render(2.0, [], {}, noise=False)
+    frame = cam.render(2.0, [robot], person, noise=False)
+    changed = (frame.image_bgr != empty.image_bgr).any(axis=2)
+    assert (frame.labels == 1).sum() > 500
+    assert (frame.labels == 100).sum() > 500
+    assert set(np.unique(frame.labels)) == {0, 1, 100}
+    assert not (frame.shadow_mask & (frame.labels > 0)).any()
+    # Everything drawn is labelled or shadow; every labelled pixel was drawn (the bodies' colours differ
+    # from the floor behind them nearly everywhere).
+    assert not (changed & (frame.labels == 0) & ~frame.shadow_mask).any()
+    assert (changed[frame.labels > 0]).mean() > 0.99
+    assert empty.labels.max() == 0
+
+
+def test_robot_blob_centroid_sits_above_its_ground_contact(cam) -> None:
+    x, y = 3.0, 1.6
+    frame = cam.render(0.0, [p3dx_at(x, y)], {}, noise=False)
+    vs, us = np.nonzero(frame.labels == 1)
+    ((u0, v0),) = cam.ground_to_pixel(np.array([[x, y]]))
+    assert vs.mean() < v0 - 5  # the body's centroid is higher in the image than its floor point
+    assert us.min() < u0 < us.max()
+
+
+def test_solids_and_walls_hide_bodies_behind_them(world: World, cam) -> None:
+    # From the camera, a point 1 m beyond the table's far side along the line of sight through its centre.
+    eye = np.array(world.cameras[0].position_m[:2])
+    table = np.array([2.4, 3.3])
+    away = (table - eye) / np.linalg.norm(table - eye)
+    hidden = table + 0.75 * away
+    visible = table - 1.2 * away
+    assert (cam.render(0.0, [p3dx_at(*visible)], {}, noise=False).labels == 1).sum() > 300
+    assert (cam.render(0.0, [p3dx_at(*hidden)], {}, noise=False).labels == 1).sum() == 0
+    # A person behind the table shows only above it: fewer pixels than in the open at the same distance.
+    person_behind = cam.render(0.0, [], {"walker": tuple(hidden)}, noise=False).labels == 100
+    vs, _ = np.nonzero(person_behind)
+    assert len(vs) > 0
+    ((_, v_feet),) = cam.ground_to_pixel(hidden[None])
+    assert vs.max() < v_feet - 20  # the feet are hidden
+    assert not cam.ground_visible(hidden[None])[0]
+    assert cam.ground_visible(visible[None])[0]
+
+
+def test_bodies_hide_each_other_by_depth(cam) -> None:
+    near, far = np.array([2.2, 1.2]), np.array([3.6, 2.4])
+    # Put the person on the line of sight to the robot, between it and the camera.
+    frame = cam.render(0.0, [p3dx_at(*far)], {"walker": tuple(near + 0.5 * (far - near))}, noise=False)
+    alone = cam.render(0.0, [p3dx_at(*far)], {}, noise=False)
+    assert (frame.labels == 1).sum() < (alone.labels == 1).sum()
+    assert (frame.labels == 100).sum() > 0
+
+
+def test_shadows_fall_on_the_floor_away_from_the_light() -> None:
+    light = (-0.5, -0.4, -1.0)  # light from the far corner: shadows fall towards the camera
+    world = make_world(light_direction=light, shadow_strength=0.5)
+    cam = CameraRenderer(world, world.cameras[0])
+    x, y = 3.0, 2.0
+    frame = cam.render(0.0, [p3dx_at(x, y)], {"walker": (4.0, 3.0)}, noise=False)
+    empty = cam.render(0.0, [], {}, noise=False)
+    shadow = frame.shadow_mask
+    assert shadow.sum() > 200
+    assert not (shadow & (frame.labels > 0)).any()
+    darker = frame.image_bgr[shadow].astype(int) - empty.image_bgr[shadow].astype(int)
+    assert (darker <= 0).all()  # never lighter; unchanged only where a wall's shadow already lies
+    assert (darker < 0).all(axis=1).mean() > 0.8
+    # Each caster's shadow lies down-light of it, as long as its height times the light's slope.
+    d = np.array(light[:2]) / np.linalg.norm(light[:2])
+    slope = np.linalg.norm(light[:2]) / -light[2]
+    for robots, people, caster, height_m in (
+        ([p3dx_at(x, y)], {}, (x, y), 0.237),
+        ([], {"walker": (4.0, 3.0)}, (4.0, 3.0), 1.75),
+    ):
+        one = cam.render(0.0, robots, people, noise=False)
+        ground = cam.floor_xyz[one.shadow_mask][:, :2] - caster
+        assert len(ground) > 50
+        along = ground @ d
+        assert along.mean() > 0.2 * height_m * slope
+        assert along.max() < height_m * slope + 0.4  # + the footprint half-diagonal
+
+
+def test_noise_and_flicker_vary_per_frame_but_frames_are_reproducible(world: World, cam) -> None:
+    clean = cam.render(1.0, [], {}, noise=False)
+    a = cam.render(1.0, [], {})
+    b = cam.render(1.0 + 1 / 15, [], {})
+    assert np.array_equal(a.image_bgr, cam.render(1.0, [], {}).image_bgr)
+    assert not np.array_equal(a.image_bgr, b.image_bgr)
+    assert a.gain != b.gain
+    # Sensor noise of the configured sigma around the gain-scaled clean image (mid-grey pixels only).
+    scaled = clean.image_bgr.astype(np.float64) * (a.gain / clean.gain)
+    mid = (scaled > 30) & (scaled < 220)
+    residual = a.image_bgr.astype(np.float64)[mid] - scaled[mid]
+    assert residual.std() == pytest.approx(world.cameras[0].noise_sigma, rel=0.2)
+    assert abs(residual.mean()) < 1.0
+
+
+def test_lighting_drifts_slowly_within_its_amplitude(world: World, cam) -> None:
+    gains = [cam.gain(t, None) for t in np.linspace(0, world.lighting.drift_period_s, 200)]
+    amp = world.lighting.drift_amplitude
+    assert max(gains) - min(gains) == pytest.approx(2 * amp, rel=0.05)
+    assert max(abs(a - b) for a, b in zip(gains[:-1], gains[1:], strict=True)) < 0.01
+
+
+def test_jpeg_has_the_configured_size(world: World, cam) -> None:
+    jpeg = cam.encode_jpeg(cam.render(0.0, [p3dx_at(3.0, 1.6)], {}).image_bgr)
+    img = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+    assert img.shape == (world.cameras[0].height, world.cameras[0].width, 3)
+
+
+def test_render_is_fast_enough_for_four_cameras_on_one_core(cam) -> None:
+    """Target ≤ 10 ms median at 640 × 480; asserted loosely here (shared CI cores), measured by the bench."""
+    times = []
+    for i in range(30):
+        a = time.perf_counter()
+        cam.render(i / 15, [p3dx_at(3.0 + 0.01 * i, 1.6)], {"walker": (4.0, 2.8)})
+        times.append(time.perf_counter() - a)
+    assert np.median(times) < 0.030
