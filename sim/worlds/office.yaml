@@ -41,7 +41,7 @@ solids:
     height_m: 0.4
     color_bgr: [40, 120, 170]
     in_prior_map: false
-  - polygon: [[3.0, 2.6], [3.4, 2.6], [3.4, 3.0], [3.0, 3.0]]       # a bin: not in the map
+  - polygon: [[3.7, 2.6], [4.1, 2.6], [4.1, 3.0], [3.7, 3.0]]       # a bin: not in the map
     height_m: 0.5
     color_bgr: [30, 30, 30]
     in_prior_map: false

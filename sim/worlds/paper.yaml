@@ -7,7 +7,7 @@ seed: 11
 outline: [[0.0, 0.0], [6.0, 0.0], [6.0, 5.0], [0.0, 5.0]]
 outline_height_m: 2.4
 walls:
-  - points: [[4.6, 3.5], [4.6, 5.0]]   # partition hiding the north-east corner
+  - points: [[5.2, 3.5], [4.6, 3.5], [4.6, 5.0]]   # L-shaped partition hiding the north-east corner
     height_m: 2.0
     thickness_m: 0.08
     color_bgr: [175, 180, 185]
@@ -43,7 +43,7 @@ lighting:
   shadow_strength: 0.35
 people:
   - name: visitor
-    path: [[0.4, 4.6], [2.5, 2.6], [3.8, 2.4], [5.6, 0.4]]
+    path: [[0.4, 4.6], [1.5, 2.8], [3.6, 2.5], [5.0, 2.5], [5.6, 1.6]]
     speed_mps: 1.0
     start_s: 8.0
     pause_s: 40.0

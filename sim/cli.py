@@ -1,0 +1,226 @@
+"""`intercept sim`: the simulator in real time. Robots on ARCOS/TCP, cameras on MJPEG/HTTP, truth on the bus.
+
+intercept sim --world paper [--rate 1.0] [--seed 0] [--host 127.0.0.1] [--port-base N] [--http-port N]
+              [--connect tcp/127.0.0.1:7447] [--duration S] [--no-cameras]
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import threading
+import time
+from collections import Counter
+from typing import Any
+
+import cv2
+
+from schemas.messages import TruthPeople, TruthRobot
+from sim.arcos_server import ArcosTcpServer
+from sim.simulation import RealtimeRunner, Simulation
+from sim.world import World, load_world
+
+log = logging.getLogger("sim")
+
+
+class SimRunner:
+    """The whole simulator running in real time × `rate`; `start()` / `stop()`, usable from tests.
+
+    Robot ports: the world's, or `port_base + i` for the i-th robot (`port_base=0`: a free port each; read
+    them from `ports`). `http_port=0` picks a free MJPEG port. `connect`: a zenoh endpoint to publish ground
+    truth to (TruthRobot per robot and TruthPeople at `truth_hz`, stamped with the wall clock).
+    """
+
+    def __init__(
+        self,
+        world: World | str,
+        seed: int = 0,
+        rate: float = 1.0,
+        host: str = "127.0.0.1",
+        port_base: int | None = None,
+        http_port: int | None = None,
+        connect: str | None = None,
+        cameras: bool = True,
+        truth_hz: float = 10.0,
+    ) -> None:
+        self.sim = Simulation(world, seed=seed)
+        self.world = self.sim.world
+        self.rate = rate
+        self.host = host
+        self.port_base = port_base
+        self.http_port = self.world.http_port if http_port is None else http_port
+        self.connect = connect
+        self.cameras = cameras and bool(self.world.cameras)
+        self.truth_hz = truth_hz
+        self.stopping = threading.Event()
+        self.runner = RealtimeRunner(self.sim, rate=rate)
+        self.servers: dict[str, ArcosTcpServer] = {}
+        self.mjpeg: Any = None
+        self.bus: Any = None
+        self._threads: list[threading.Thread] = []
+        self.frames_rendered: Counter[str] = Counter()
+
+    @property
+    def ports(self) -> dict[str, int]:
+        """Robot id -> the TCP port its ARCOS server listens on."""
+        return {rid: s.port for rid, s in self.servers.items()}
+
+    def camera_urls(self) -> dict[str, str]:
+        """Camera id -> its MJPEG URL."""
+        if self.mjpeg is None:
+            return {}
+        port = getattr(self.mjpeg, "port", self.http_port)
+        return {c.id: f"http://{self.host}:{port}/cam/{c.id}.mjpg" for c in self.world.cameras}
+
+    def start(self) -> SimRunner:
+        """Start physics, robot servers, cameras and truth publishing; returns self."""
+        try:
+            for i, spec in enumerate(self.world.robots):
+                port = (
+                    spec.port
+                    if self.port_base is None
+                    else (0 if self.port_base == 0 else self.port_base + i)
+                )
+                self.servers[spec.id] = ArcosTcpServer(self.sim, spec.id, self.host, port).start()
+            if self.cameras:
+                from sim.mjpeg import MjpegServer
+
+                self.mjpeg = MjpegServer(self.host, self.http_port)
+                self.mjpeg.start()
+                for cam in self.world.cameras:
+                    self._spawn(self._camera_loop, cam.id, f"sim-cam-{cam.id}")
+            if self.connect:
+                from services.runtime import Bus, BusConfig
+
+                self.bus = Bus(BusConfig.from_env(zenoh_mode="client", zenoh_connect=[self.connect]))
+                self._spawn(self._truth_loop, None, "sim-truth")
+            self.runner.start()
+        except Exception:
+            self.stop()
+            raise
+        return self
+
+    def _spawn(self, fn: Any, arg: Any, name: str) -> None:
+        t = threading.Thread(target=fn, args=(() if arg is None else (arg,)), name=name, daemon=True)
+        t.start()
+        self._threads.append(t)
+
+    def _camera_loop(self, cam_id: str) -> None:
+        spec = next(c for c in self.world.cameras if c.id == cam_id)
+        renderer = self.sim.renderer(cam_id)
+        period_s = 1.0 / spec.fps
+        next_t = self.sim.t_s
+        while not self.stopping.is_set():
+            with self.sim.lock:
+                t, bodies, people = self.sim.t_s, self.sim.robot_bodies(), self.sim.people()
+            if t + 1e-9 < next_t:
+                self.stopping.wait(min(0.05, (next_t - t) / self.rate))
+                continue
+            next_t = max(next_t + period_s, t)
+            try:
+                frame = renderer.render(t, bodies, people)
+                ok, jpeg = cv2.imencode(
+                    ".jpg", frame.image_bgr, [cv2.IMWRITE_JPEG_QUALITY, spec.jpeg_quality]
+                )
+                if ok:
+                    self.mjpeg.update(cam_id, jpeg.tobytes())
+                    self.frames_rendered[cam_id] += 1
+            except Exception:  # a render bug must not take the robots down
+                log.exception("camera %s: render failed", cam_id)
+                self.stopping.wait(1.0)
+
+    def _truth_loop(self) -> None:
+        keys = self.bus.keys
+        period_wall_s = 1.0 / self.truth_hz
+        while not self.stopping.wait(period_wall_s):
+            with self.sim.lock:
+                robots = [
+                    (r.id, r.x_m, r.y_m, r.theta_rad, r.v_mps, r.omega_radps, r.stalled)
+                    for r in self.sim.robots.values()
+                ]
+                people = self.sim.people()
+            stamp_ns = time.time_ns()
+            try:
+                for rid, x, y, th, v, w, stalled in robots:
+                    msg = TruthRobot(
+                        stamp_ns=stamp_ns, robot_id=rid, x_m=x, y_m=y, theta_rad=th, v_mps=v, omega_radps=w,
+                        stalled=stalled,
+                    )  # fmt: skip
+                    self.bus.put(keys.truth("robot", rid), msg)
+                self.bus.put(keys.truth("people"), TruthPeople(stamp_ns=stamp_ns, people=people))
+            except Exception as exc:  # the bus may be briefly gone; keep simulating
+                log.warning("truth: publish failed (%s)", exc)
+
+    def stop(self) -> None:
+        """Stop everything (idempotent)."""
+        self.stopping.set()
+        self.runner.stop()
+        for t in self._threads:
+            t.join(timeout=2.0)
+        for server in self.servers.values():
+            server.stop()
+        if self.mjpeg is not None:
+            self.mjpeg.stop()
+        if self.bus is not None:
+            self.bus.close()
+
+    def __enter__(self) -> SimRunner:
+        return self.start()
+
+    def __exit__(self, *_exc: object) -> None:
+        self.stop()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The `intercept sim` argument parser."""
+    p = argparse.ArgumentParser(prog="intercept sim", description=__doc__.splitlines()[0])
+    p.add_argument(
+        "--world", default="paper", help="shipped world name (paper, office, hall) or a world file"
+    )
+    p.add_argument("--rate", type=float, default=1.0, help="sim seconds per wall second (default 1.0)")
+    p.add_argument("--seed", type=int, default=0, help="random seed for noise (default 0)")
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    p.add_argument(
+        "--port-base", type=int, default=None, help="first robot's ARCOS port (default: the world's)"
+    )
+    p.add_argument("--http-port", type=int, default=None, help="MJPEG server port (default: the world's)")
+    p.add_argument("--connect", default=None, help="zenoh endpoint to publish ground truth to")
+    p.add_argument("--duration", type=float, default=None, help="exit after this many wall seconds")
+    p.add_argument("--no-cameras", action="store_true", help="do not render or serve cameras")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the simulator until SIGINT/SIGTERM (or --duration)."""
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    if not (args.rate > 0):
+        log.error("--rate must be > 0")
+        return 2
+    try:
+        world = load_world(args.world)
+    except (FileNotFoundError, ValueError) as exc:
+        log.error("%s", exc)
+        return 2
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    runner = SimRunner(
+        world, seed=args.seed, rate=args.rate, host=args.host, port_base=args.port_base,
+        http_port=args.http_port, connect=args.connect, cameras=not args.no_cameras,
+    )  # fmt: skip
+    try:
+        runner.start()
+    except OSError as exc:
+        log.error("%s", exc)
+        return 1
+    for rid, port in runner.ports.items():
+        print(f"robot {rid}: ARCOS tcp/{args.host}:{port}", flush=True)
+    for cam, url in runner.camera_urls().items():
+        print(f"camera {cam}: {url}", flush=True)
+    try:
+        stop.wait(args.duration)
+    finally:
+        runner.stop()
+    return 0
