@@ -388,6 +388,7 @@ class Health(Message):
     drop_reasons: dict[str, int] = Field(default_factory=dict)
     status: Literal["ok", "degraded", "fault"] = "ok"
     detail: str = Field(default="", max_length=1024)
+    inputs: tuple[str, ...] = Field(default=(), description="key expressions the instance subscribes to")
 
 
 # ---------------------------------------------------------------------------------------------- simulator truth

@@ -62,6 +62,7 @@ class ServiceContext:
         self._health_pub = bus.publisher(self.keys.health(service, instance_id), Health)
         self._alive = bus.declare_alive(self.keys.alive(service, instance_id))
         self._event_pubs: dict[EventKind, TypedPublisher] = {}
+        self.inputs: list[str] = []
         self.every(health_period_s, self.publish_health)
 
     # ------------------------------------------------------------------ publishing
@@ -101,6 +102,7 @@ class ServiceContext:
 
         `latest_only`: while the worker is busy, keep only the newest sample of each key."""
         limit = max_payload_bytes if max_payload_bytes is not None else default_max_bytes(model)
+        self.inputs.append(key_expr)
 
         def work(key: str, payload: bytes) -> None:
             try:
@@ -139,6 +141,7 @@ class ServiceContext:
         self, key_expr: str, model: type[M], handler: Callable[[M, str], Message | None]
     ) -> zenoh.Queryable:
         """Answer queries on `key_expr`: `handler(request, key)` runs on the worker thread."""
+        self.inputs.append(key_expr)
 
         def work(query: zenoh.Query) -> None:
             with query:
@@ -212,6 +215,7 @@ class ServiceContext:
                 drop_reasons=dict(self.drop_reasons),
                 status=self.status,  # type: ignore[arg-type]
                 detail=self.status_detail,
+                inputs=tuple(self.inputs),
             )
 
     def publish_health(self) -> None:

@@ -136,9 +136,22 @@ def test_every_model_has_a_name_and_version() -> None:
     assert all(re.fullmatch(r"intercept\.[A-Za-z]+/\d+", n) for n in names)
 
 
-_KEY_LITERAL = re.compile(
-    r"""["'][^"'\n]*(?:/cam/|/robot/|/target/|/map/|/event/|/health/|/alive/|/sim/truth)"""
-)
+_STRING = re.compile(r"""(["'])(.*?)(?<!\\)\1""")
+_FAMILY = re.compile(r"(?:cam|robot|target|map|event|health|alive|truth)/[\w{]")
+
+
+def _key_like(line: str) -> bool:
+    """Whether a line has a string that looks like a bus key ("{p}/cam/{c}/frame", "robot/all/estop").
+
+    URLs and HTTP paths such as the simulator's "/cam/<id>.mjpg" start with "/" or hold "://"; keys never do."""
+    for _quote, content in _STRING.findall(line):
+        if "://" in content:
+            continue
+        for m in _FAMILY.finditer(content):
+            before = content[: m.start()]
+            if before == "" or (len(before) >= 2 and before[-1] == "/" and re.match(r"[\w}\-]", before[-2])):
+                return True
+    return False
 
 
 def _python_files(*dirs: str) -> list[Path]:
@@ -151,7 +164,7 @@ def test_only_the_keys_module_writes_key_strings() -> None:
         if path == REPO / "schemas" / "keys.py":
             continue
         for lineno, line in enumerate(path.read_text().splitlines(), 1):
-            if _KEY_LITERAL.search(line) and "http" not in line:
+            if _key_like(line):
                 offenders.append(f"{path.relative_to(REPO)}:{lineno}: {line.strip()}")
     assert not offenders, "key strings written outside schemas/keys.py:\n" + "\n".join(offenders)
 

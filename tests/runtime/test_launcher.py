@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -12,7 +13,7 @@ import yaml
 
 from services.runtime import Bus, BusConfig
 from services.runtime.launcher import load_manifest
-from tests.support import REPO, free_port_number, intercept_argv, wait_for
+from tests.support import REPO, child_env, free_port_number, intercept_argv, wait_for
 
 
 def _descendants(pid: int) -> set[int]:
@@ -80,6 +81,17 @@ def test_up_restarts_a_killed_service_and_ctrl_c_leaves_no_process_behind(tmp_pa
             )
         finally:
             bus.close()
+        status = subprocess.run(
+            intercept_argv("status", "--json", "--wait", "2.5"),
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=60,
+            env=child_env(f"tcp/127.0.0.1:{port}"),
+        )
+        listed = json.loads(status.stdout)["instances"]
+        relay = [i for i in listed if (i["service"], i["id"]) == ("relay", "up1")]
+        assert relay and relay[0]["health"] is not None, status.stdout
         procs = _descendants(up.pid)
         assert len(procs) >= 2
         t0 = time.monotonic()

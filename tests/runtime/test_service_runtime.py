@@ -8,6 +8,7 @@ import threading
 import time
 
 import pytest
+import zenoh
 
 from schemas.messages import CameraFrame, Health, Odometry, VelocityCommand
 from services.runtime import Bus
@@ -69,7 +70,8 @@ def test_malformed_payloads_are_dropped_and_counted_while_the_service_keeps_serv
     ]
     for key in (bus.keys.cmd_vel("relay-in"), bus.keys.frame("relay-in")):
         for payload in bad_payloads:
-            bus.session.put(key, payload)
+            # BLOCK: zenoh itself may drop a 10 MB sample under DROP congestion control; the test wants arrival.
+            bus.session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
             time.sleep(0.02)  # frames are latest-only: give each its own turn
     wait_for(lambda: _relay_is_serving(bus, out, 0.2), 10.0, "the relay to keep serving after bad input")
     good = CameraFrame(
@@ -84,6 +86,7 @@ def test_malformed_payloads_are_dropped_and_counted_while_the_service_keeps_serv
         return h if h.dropped >= 2 * len(bad_payloads) else None
 
     health = wait_for(dropped_all, 10.0, "health to count every dropped payload")
+
     assert health.errors == 0
     assert health.received >= 2
 
