@@ -147,8 +147,8 @@ def _key_like(line: str) -> bool:
     for _quote, content in _STRING.findall(line):
         if "://" in content:
             continue
-        for m in _FAMILY.finditer(content):
-            before = content[: m.start()]
+        for hit in _FAMILY.finditer(content):
+            before = content[: hit.start()]
             if before == "" or (len(before) >= 2 and before[-1] == "/" and re.match(r"[\w}\-]", before[-2])):
                 return True
     return False
@@ -170,8 +170,9 @@ def test_only_the_keys_module_writes_key_strings() -> None:
 
 
 def test_no_service_reads_simulator_ground_truth() -> None:
-    """A service's adapter (and all it imports) never loads the simulator or touches truth keys; only the
-    evaluation harnesses (`evaluate.py`, `bench.py`) may drive the simulator."""
+    """A service's adapter (and all it imports) never loads the simulator or touches truth keys. Exceptions:
+    the evaluation harnesses (`evaluate.py`, `bench.py`) drive the simulator, and the recorder stores and
+    replays every key, truth included, without acting on any."""
     adapters = sorted((REPO / "services").glob("*/adapter.py"))
     code = (
         "import importlib, sys\n"
@@ -187,7 +188,7 @@ def test_no_service_reads_simulator_ground_truth() -> None:
     assert out.stdout.strip() == "[]", f"adapters that load the simulator: {out.stdout}"
     offenders = []
     for path in _python_files("services"):
-        if path.name in ("evaluate.py", "bench.py"):
+        if path.name in ("evaluate.py", "bench.py") or path.parent.name == "recorder":
             continue
         if ".truth(" in path.read_text():
             offenders.append(str(path.relative_to(REPO)))
