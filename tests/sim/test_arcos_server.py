@@ -334,3 +334,69 @@ def test_pty_serves_a_pyserial_client(served_robot):
             assert reader.next_of(0x32, timeout_s=0.4) is None
     finally:
         pty.stop()
+
+
+def test_enable_0_holds_the_motors_and_sonar_0_silences_the_ring():
+    sim = Simulation(box_world(watchdog_ms=0), seed=0)
+    link = LockstepLink(sim)
+    link.handshake()
+    link.send(cmd_int(ENABLE, 0) + cmd_int(VEL, 300) + cmd_int(28, 0))
+    link.step(1.0)
+    sips = link.sips()
+    assert sim.robot("r1").v_mps == 0.0
+    assert not sips[-1].flags & 0x01 and not sips[-1].flags & 0x1E
+    assert all(not s.sonar for s in sips[1:])
+    link.send(cmd_int(ENABLE, 1) + cmd_int(28, 1))
+    link.step(1.0)
+    sips = link.sips()
+    assert sim.robot("r1").v_mps > 0.25
+    assert sips[-1].flags & 0x01 and sips[-1].flags & 0x1E
+    assert sum(len(s.sonar) for s in sips) >= 40
+
+
+def test_head_and_move_position_modes_use_the_odometry():
+    err = OdometryError(left_wheel_scale=1.0, right_wheel_scale=1.0, track_scale=1.0, slip_sigma=0.0)
+    sim = Simulation(box_world(watchdog_ms=0, odometry_error=err), seed=0)
+    link = LockstepLink(sim)
+    link.handshake()
+    link.send(cmd_int(12, 90))  # HEAD 90°
+    link.step(4.0)
+    assert sim.odometry("r1")[2] == pytest.approx(math.pi / 2, abs=0.01)
+    assert sim.robot("r1").omega_radps == 0.0
+    link.send(cmd_int(13, -45))  # DHEAD -45°
+    link.step(3.0)
+    assert sim.odometry("r1")[2] == pytest.approx(math.pi / 4, abs=0.01)
+    link.send(cmd_int(8, 500))  # MOVE 500 mm
+    link.step(6.0)
+    x, y, _ = sim.odometry("r1")
+    assert math.hypot(x, y) == pytest.approx(0.5, abs=0.01)
+    assert sim.robot("r1").v_mps == 0.0
+
+
+def test_open_without_argument_after_sync2_as_p2os_does():
+    sim = Simulation(box_world(), seed=0)
+    link = LockstepLink(sim)
+    for n in (0, 1, 2):
+        link.send(pkt(n))
+        assert link.reader.next(0.0)[0] == n
+    link.send(pkt(1) + pkt(PULSE))  # OPEN with no argument, then PULSE
+    link.step(0.3)
+    assert len(link.sips()) == 3
+
+
+def test_a_new_client_finding_sips_running_closes_and_handshakes_again():
+    sim = Simulation(box_world(), seed=0)
+    link = LockstepLink(sim)
+    link.handshake()
+    link.step(0.3)
+    assert link.sips()
+    link.send(pkt(PULSE))  # a client's SYNC0 is a PULSE to an open robot: no reply, SIPs continue
+    link.step(0.1)
+    assert link.sips() and link.reader.next(0.0) is None
+    link.send(cmd_int(2, 1))  # so it sends CLOSE (ARIA's tryHarder) and starts over
+    link.step(0.3)
+    assert not link.sips()
+    link.handshake()
+    link.step(0.2)
+    assert len(link.sips()) == 2
+    assert link.session.counters["not_open"] == 0
