@@ -106,6 +106,10 @@ class MapStore:
         """Resolve detections still waiting for a later pose, and commit what passes."""
         return self.commit(self.pairer.flush())
 
+    def flush_older_than(self, stamp_ns: int) -> list[SampleRow]:
+        """Resolve detections stamped before `stamp_ns` that still wait for a later pose; commit what passes."""
+        return self.commit(self.pairer.flush_older_than(stamp_ns))
+
     def commit(self, cands: Sequence[Candidate]) -> list[SampleRow]:
         """Store candidates durably and add them to their tables."""
         rows: list[SampleRow] = []
@@ -192,10 +196,25 @@ class MapStore:
                 out.append(Sighting(cam, a.point, float(a.uncertainty or 0.0), a.method))
         return out
 
-    def fuse(self, observations: dict[str, tuple[float, float]]) -> Answer:
-        """One target seen by several cameras (cam → pixel) → one ground point, inverse-variance weighted."""
-        answers = [self.pixel_to_ground(cam, u, v) for cam, (u, v) in sorted(observations.items())]
-        return fuse_answers([a for a in answers if a.known])
+    def fuse(self, observations: dict[str, tuple[float, float]], pixel_sigma: float = 1.0) -> Answer:
+        """One target seen by several cameras (cam → its contact pixel) → one ground point.
+
+        Inverse-covariance weighting (`fuse_covariances`) where every camera has a fitted model, else the
+        scalar inverse-variance weighting of the answers' uncertainties (`fuse_answers`).
+        """
+        answers: list[Answer] = []
+        covs: list[np.ndarray | None] = []
+        for cam, (u, v) in sorted(observations.items()):
+            t = self.tables.get(cam)
+            if t is None:
+                continue
+            a, cov = t.pixel_to_ground_cov(u, v, pixel_sigma)
+            if a.known:
+                answers.append(a)
+                covs.append(cov)
+        if answers and all(c is not None for c in covs):
+            return fuse_covariances(answers, covs)  # type: ignore[arg-type]
+        return fuse_answers(answers)
 
     # ------------------------------------------------------------------------------------ coverage
     def coverage(self, cam_id: str, stamp_ns: int) -> Coverage | None:
@@ -226,3 +245,16 @@ def fuse_answers(answers: Sequence[Answer]) -> Answer:
     p = np.array([a.point for a in answers])
     x, y = (w[:, None] * p).sum(axis=0) / w.sum()
     return Answer(True, (float(x), float(y)), float(1.0 / math.sqrt(w.sum())), "fused")
+
+
+def fuse_covariances(answers: Sequence[Answer], covs: Sequence[np.ndarray]) -> Answer:
+    """Inverse-covariance weighted mean: P = (Σ C_i⁻¹)⁻¹, x = P Σ C_i⁻¹ x_i; uncertainty = √trace P (m)."""
+    info = np.zeros((2, 2))
+    vec = np.zeros(2)
+    for a, c in zip(answers, covs, strict=True):
+        ci = np.linalg.inv(c + 1e-12 * np.eye(2))
+        info += ci
+        vec += ci @ np.asarray(a.point)
+    p = np.linalg.inv(info)
+    x, y = p @ vec
+    return Answer(True, (float(x), float(y)), float(math.sqrt(np.trace(p))), "fused")

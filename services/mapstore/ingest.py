@@ -136,6 +136,20 @@ class Pairer:
         self.pending.clear()
         return out
 
+    def flush_older_than(self, stamp_ns: int) -> list[Candidate]:
+        """Resolve waiting detections stamped before `stamp_ns` (their later pose is not coming)."""
+        out: list[Candidate] = []
+        keep: deque[tuple[Detections, str]] = deque()
+        for det, r in self.pending:
+            if det.stamp_ns < stamp_ns:
+                c = self._resolve(det, r)
+                if c is not None:
+                    out.append(c)
+            else:
+                keep.append((det, r))
+        self.pending = keep
+        return out
+
     def _resolve(self, det: Detections, robot: str) -> Candidate | None:
         buf = self.poses.get(robot)
         if not buf:

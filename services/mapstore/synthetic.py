@@ -5,6 +5,8 @@ Uses the simulator's camera description (`sim.world.CameraSpec`) and OpenCV's pr
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import cv2
 import numpy as np
 
@@ -108,7 +110,7 @@ def floor_pixels(
 
 
 def feed(
-    cam: CameraSpec,
+    cam: CameraSpec | Sequence[CameraSpec],
     n: int = 4500,
     seed: int = 0,
     dt_s: float = 1 / 15,
@@ -120,21 +122,25 @@ def feed(
     t0_ns: int = 1_000_000_000,
     bounds=(0.3, 7.7, 0.3, 5.7),
 ) -> tuple[list[Message], np.ndarray]:
-    """Poses and detections of a robot wandering in view: (messages in stamp order, N x 2 true centres).
+    """Poses and detections of a robot wandering in view of one or more cameras: (messages, N x 2 centres).
 
     Each frame has a pose (centre + noise, converged) and, when the whole footprint is in view, a confident
     sighting at the footprint's lowest pixel + noise. `wrong_frac` of the sightings are replaced by a wrong
     blob: a random other floor pixel, still marked confident (a person the detector took for the robot).
     """
     rng = np.random.default_rng(seed)
+    cams = [cam] if isinstance(cam, CameraSpec) else list(cam)
     centres = wander(n, dt_s, bounds=bounds, seed=seed)
-    uv, ok = contact_pixels(cam, centres, radius_m)
-    uv = uv + rng.normal(0, pixel_sigma, uv.shape)
-    wrong = rng.random(n) < wrong_frac
-    uv[wrong] = np.column_stack(
-        [rng.uniform(0, cam.width - 1, n), rng.uniform(cam.height * 0.3, cam.height - 1, n)]
-    )[wrong]
-    uv = np.clip(uv, 0, [cam.width - 1, cam.height - 1])
+    views = []
+    for c in cams:
+        uv, ok = contact_pixels(c, centres, radius_m)
+        uv = uv + rng.normal(0, pixel_sigma, uv.shape)
+        wrong = rng.random(n) < wrong_frac
+        other = np.column_stack(
+            [rng.uniform(0, c.width - 1, n), rng.uniform(c.height * 0.3, c.height - 1, n)]
+        )
+        uv[wrong] = other[wrong]
+        views.append((c, np.clip(uv, 0, [c.width - 1, c.height - 1]), ok))
     poses = centres + rng.normal(0, pose_sigma_m, centres.shape)
     cov = (pose_sigma_m**2, 0.0, 0.0, 0.0, pose_sigma_m**2, 0.0, 0.0, 0.0, 0.01)
     msgs: list[Message] = []
@@ -154,14 +160,16 @@ def feed(
                 n_particles=500,
             )
         )
-        if ok[i]:
+        for c, uv, ok in views:
+            if not ok[i]:
+                continue
             msgs.append(
                 Detections(
                     stamp_ns=stamp,
-                    cam_id=cam.id,
+                    cam_id=c.id,
                     frame_seq=i,
-                    width=cam.width,
-                    height=cam.height,
+                    width=c.width,
+                    height=c.height,
                     model_state="ready",
                     foreground_frac=0.01,
                     robot=RobotSighting(

@@ -202,6 +202,23 @@ class CameraTable:
             return Answer(True, (b[0], b[1]), self._bucket_sigma(u, v), m)
         return Answer(False, None, None, m, f"unknown method {method!r}")
 
+    def pixel_to_ground_cov(
+        self, u: float, v: float, pixel_sigma: float = 1.0
+    ) -> tuple[Answer, np.ndarray | None]:
+        """The default answer plus its 2 x 2 ground covariance (m²) for a target pixel known to ±pixel_sigma.
+
+        Σ = J · pixel_sigma² · Jᵀ + (σ_table² / 2) · I, with J = d(ground)/d(pixel) from the fitted model, so
+        that a camera's long depth axis counts for less. None when the table has no fitted model.
+        """
+        a = self.pixel_to_ground(u, v)
+        if not a.known or self.fitted is None:
+            return a, None
+        p = np.array([[u + 1, v], [u - 1, v], [u, v + 1], [u, v - 1]], dtype=float)
+        g = self.fitted.raw_many(p)
+        jac = np.column_stack([(g[0] - g[1]) / 2, (g[2] - g[3]) / 2])
+        sigma = float(a.uncertainty or 0.0)
+        return a, pixel_sigma**2 * jac @ jac.T + (sigma**2 / 2) * np.eye(2)
+
     def _bucket_sigma(self, u: float, v: float) -> float:
         s = self.bucket_sigma
         if s is None:

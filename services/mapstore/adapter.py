@@ -1,0 +1,168 @@
+"""Bus adapter of the mapping store: `intercept service mapstore --id main --config FILE`.
+
+Subscribes to detections (one camera, a list, or all via a wildcard) and poses; every message is handed to
+the core in arrival order, batched per worker-queue drain: one SQLite commit per batch, THEN each accepted
+sample is published on `map/<cam>/sample` (a published sample is a committed one). Answers lookups on one
+wildcard queryable `map/*/lookup`; publishes `map/<cam>/coverage` every `coverage_period_s`.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+from typing import Literal
+
+from schemas.messages import (
+    CorrespondenceSample,
+    Coverage,
+    Detections,
+    LookupReply,
+    LookupRequest,
+    Message,
+    PoseEstimate,
+)
+from schemas.robot_model import robot_model
+from services.mapstore.core import CoreConfig, MapStore
+from services.mapstore.fitted import FitConfig
+from services.mapstore.ingest import IngestConfig
+from services.mapstore.storage import SampleRow, SampleStore
+from services.mapstore.table import TableConfig
+from services.runtime import ServiceContext, ServiceSettings
+
+SERVICE = "mapstore"
+
+
+class Settings(ServiceSettings):
+    """Mapping-store settings (YAML keys; env `INTERCEPT_MAPSTORE_<FIELD>`)."""
+
+    db_path: Path = Path("var/mapstore/samples.db")
+    synchronous: Literal["FULL", "NORMAL"] = "FULL"
+    cameras: list[str] = ["all"]  # camera ids, or ["all"] (wildcard subscription)
+    robots: list[str] = ["all"]  # robot ids, or ["all"]
+    robot_model: str = "p3dx"  # parameter file giving the footprint radius (radius_m)
+    robot_radius_m: dict[str, float] = {}  # per-robot override of the model's radius
+    max_skew_ms: float = 60.0  # a sighting pairs only with poses this close in stamp time
+    bucket_radius_px: float = 20.0
+    reservoir_max: int = 20_000
+    robust_method: Literal["RANSAC", "LMEDS"] = "RANSAC"
+    ransac_thresh_m: float = 0.25
+    coverage_period_s: float = 1.0
+    refit_period_s: float = 2.0
+    max_cameras: int = 32
+
+
+def core_config(s: Settings) -> CoreConfig:
+    """The core's configuration from the settings."""
+    every = "all" in s.robots
+    return CoreConfig(
+        ingest=IngestConfig(
+            max_skew_ns=int(s.max_skew_ms * 1e6),
+            robot_radius_m=dict(s.robot_radius_m),
+            default_radius_m=robot_model(s.robot_model).radius_m,
+            robots=() if every else tuple(s.robots),
+        ),
+        table=TableConfig(
+            bucket_radius_px=s.bucket_radius_px,
+            reservoir_max=s.reservoir_max,
+            fit=FitConfig(robust_method=s.robust_method, ransac_thresh_m=s.ransac_thresh_m),
+        ),
+        cameras=() if "all" in s.cameras else tuple(s.cameras),
+        max_cameras=s.max_cameras,
+    )
+
+
+def start(ctx: ServiceContext, settings: Settings) -> None:
+    """Open the sample file, rebuild the tables, then wire subscriptions, the queryable and the timers."""
+    store = SampleStore(settings.db_path, synchronous=settings.synchronous)
+    ms = MapStore(store, core_config(settings))
+    loaded = ms.load()
+    ctx.log.info("%s: %d samples, cameras %s", settings.db_path, loaded, sorted(ms.tables) or "none yet")
+    ctx.on_stop(store.close)
+    keys = ctx.keys
+    sample_pubs: dict[str, object] = {}
+    coverage_pubs: dict[str, object] = {}
+    batch: list[Message] = []
+    seen = Counter(ms.rejections())
+    newest_det_ns = [0]
+
+    def publish_samples(rows: list[SampleRow]) -> None:
+        for r in rows:  # already committed: acknowledging is safe
+            pub = sample_pubs.get(r.cam_id)
+            if pub is None:
+                pub = sample_pubs[r.cam_id] = ctx.publisher(keys.sample(r.cam_id), CorrespondenceSample)
+            pub.put(
+                CorrespondenceSample(
+                    stamp_ns=r.stamp_ns,
+                    cam_id=r.cam_id,
+                    robot_id=r.robot_id,
+                    pixel=(r.u, r.v),
+                    ground=(r.ground_x, r.ground_y),
+                    pose_confidence=r.pose_confidence,
+                    blob_confidence=r.blob_confidence,
+                    sample_id=r.sample_id,
+                )
+            )
+
+    def report_rejections() -> None:
+        now = ms.rejections()
+        for reason, n in (now - seen).items():
+            for _ in range(n):  # counted in health; the runtime rate-limits the log lines
+                ctx.count_drop("mapstore.ingest", reason)
+        seen.clear()
+        seen.update(now)
+
+    def drain() -> None:
+        msgs = batch[:]
+        batch.clear()
+        publish_samples(ms.ingest(msgs))
+        report_rejections()
+
+    def on_message(msg: Message, _key: str) -> None:
+        if isinstance(msg, Detections):
+            newest_det_ns[0] = max(newest_det_ns[0], msg.stamp_ns)
+        if not batch:
+            ctx.call_soon(drain)  # runs after the messages already queued: one commit for all of them
+        batch.append(msg)
+
+    cams = ["*"] if "all" in settings.cameras else settings.cameras
+    for cam in cams:
+        ctx.subscribe(keys.detections(cam), Detections, on_message)
+    for robot in ["*"] if "all" in settings.robots else settings.robots:
+        ctx.subscribe(keys.pose(robot), PoseEstimate, on_message)
+
+    def on_lookup(req: LookupRequest, key: str) -> LookupReply:
+        parts = keys.parse(key)
+        if len(parts) == 3 and parts[1] != req.cam_id:
+            return LookupReply(
+                stamp_ns=req.stamp_ns,
+                cam_id=req.cam_id,
+                direction=req.direction,
+                query=req.point,
+                known=False,
+                reason=f"request for {req.cam_id!r} sent to the key of {parts[1]!r}",
+            )
+        return ms.lookup(req)
+
+    ctx.queryable(keys.lookup("*"), LookupRequest, on_lookup)
+
+    def publish_coverage() -> None:
+        stamp = ctx.now_ns()
+        for cam in list(ms.tables):
+            cov = ms.coverage(cam, stamp)
+            if cov is None:
+                continue
+            pub = coverage_pubs.get(cam)
+            if pub is None:
+                pub = coverage_pubs[cam] = ctx.publisher(keys.coverage(cam), Coverage)
+            pub.put(cov)
+
+    def housekeeping() -> None:
+        # Detections still waiting for a later pose after 1 s of camera time will not get one.
+        publish_samples(ms.flush_older_than(newest_det_ns[0] - 1_000_000_000))
+        report_rejections()
+        for cam in ms.refit_due():
+            t = ms.tables[cam]
+            ctx.log.info("refit %s: %d samples, held-out %s", cam, t.samples, t.heldout)
+
+    ctx.every(settings.coverage_period_s, publish_coverage)
+    ctx.every(settings.refit_period_s, housekeeping)
