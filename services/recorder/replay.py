@@ -1,0 +1,225 @@
+"""`intercept replay`: put recorded messages back on the bus with their original timing.
+
+    intercept replay FILE... [--rate R] [--loop] [--start S] [--end S] [--keys EXPR ...] [--remap cam0=cam9 ...]
+
+Messages go out exactly as recorded (byte for byte) unless a remap renames an id they carry. Services take
+time from message stamps, so a replayed session can be run through a changed detector or localizer offline.
+With `--loop` the same stamps repeat each time round.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import signal
+import sys
+import threading
+import time
+from collections import Counter
+from pathlib import Path
+
+import zenoh
+
+from schemas.keys import Keys
+from services.recorder.playback import (
+    KeyFilter,
+    Remap,
+    TapeMessage,
+    due_offset_ns,
+    parse_remap,
+    read_tape,
+    recording_span_ns,
+)
+from services.runtime import Bus, BusConfig
+
+PROGRESS_PERIOD_S = 0.2
+LINGER_S = 0.3
+
+
+def _publish_options(keys: Keys, key: str) -> dict:
+    """QoS of a replayed key: commands ahead of data, as live; nothing dropped (a tape should arrive whole)."""
+    try:
+        parts = keys.parse(key)
+    except ValueError:
+        parts = []
+    if len(parts) == 3 and parts[0] == "robot" and parts[2] in ("cmd_vel", "estop"):
+        return {
+            "congestion_control": zenoh.CongestionControl.BLOCK,
+            "priority": zenoh.Priority.REAL_TIME,
+            "express": True,
+        }
+    return {"congestion_control": zenoh.CongestionControl.BLOCK, "priority": zenoh.Priority.DATA}
+
+
+class _Publishers:
+    """One raw zenoh publisher per replayed key, declared on first use."""
+
+    def __init__(self, bus: Bus):
+        self.bus = bus
+        self._pubs: dict[str, zenoh.Publisher] = {}
+
+    def put(self, key: str, payload: bytes) -> None:
+        pub = self._pubs.get(key)
+        if pub is None:
+            pub = self._pubs[key] = self.bus.session.declare_publisher(
+                key, **_publish_options(self.bus.keys, key)
+            )
+        pub.put(payload)
+
+    def close(self) -> None:
+        for pub in self._pubs.values():
+            with contextlib.suppress(Exception):
+                pub.undeclare()
+        self._pubs.clear()
+
+
+class _Progress:
+    """A one-line progress bar on stderr."""
+
+    def __init__(self, total_s: float, enabled: bool, width: int = 30):
+        self.total_s = max(total_s, 1e-9)
+        self.enabled = enabled
+        self.width = width
+        self._next = 0.0
+
+    def show(self, done_s: float, sent: int, loop: int, force: bool = False) -> None:
+        now = time.monotonic()
+        if not self.enabled or (now < self._next and not force):
+            return
+        self._next = now + PROGRESS_PERIOD_S
+        frac = min(1.0, max(0.0, done_s / self.total_s))
+        bar = "#" * int(frac * self.width)
+        loop_txt = f"  loop {loop}" if loop > 1 else ""
+        sys.stderr.write(
+            f"\rreplay [{bar:<{self.width}}] {frac * 100:5.1f}%  {done_s:6.1f}/{self.total_s:.1f} s  "
+            f"{sent} msgs{loop_txt}"
+        )
+        sys.stderr.flush()
+
+    def end(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="intercept replay", description="Replay MCAP recordings onto the bus.")
+    p.add_argument("files", nargs="+", type=Path, help="MCAP files (the parts of a recording, or several)")
+    p.add_argument("--rate", type=float, default=1.0, help="speed factor (1 = original timing)")
+    p.add_argument("--loop", action="store_true", help="start again at the end, until Ctrl-C")
+    p.add_argument("--start", type=float, default=None, help="skip the first S seconds of the recording")
+    p.add_argument("--end", type=float, default=None, help="stop at S seconds into the recording")
+    p.add_argument(
+        "--keys", nargs="+", default=None, metavar="EXPR", help="replay only these key expressions"
+    )
+    p.add_argument("--remap", nargs="+", default=[], metavar="OLD=NEW", help="rename camera/robot ids")
+    p.add_argument("--remap-keys-only", action="store_true", help="rename ids in keys, not in payloads")
+    p.add_argument("--settle-s", type=float, default=0.5, help="wait after joining the bus before sending")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.add_argument("--json", action="store_true", help="print a summary as one JSON object on stdout")
+    return p
+
+
+def main(argv: list[str]) -> int:
+    """Run `intercept replay`."""
+    args = _parser().parse_args(argv)
+    if args.rate <= 0:
+        print("intercept replay: --rate must be positive", file=sys.stderr)
+        return 2
+    missing = [str(f) for f in args.files if not f.is_file()]
+    if missing:
+        print(f"intercept replay: no such file: {', '.join(missing)}", file=sys.stderr)
+        return 2
+    try:
+        first_ns, last_ns = recording_span_ns(args.files)
+        keys_filter = KeyFilter(args.keys)
+    except (ValueError, zenoh.ZError) as exc:
+        print(f"intercept replay: {exc}", file=sys.stderr)
+        return 2
+    start_ns = first_ns + int(args.start * 1e9) if args.start is not None else None
+    end_ns = first_ns + int(args.end * 1e9) if args.end is not None else None
+    window_first = start_ns if start_ns is not None else first_ns
+    window_last = min(end_ns, last_ns) if end_ns is not None else last_ns
+    bus = Bus(BusConfig.from_env())
+    try:
+        remap = Remap(bus.keys, parse_remap(args.remap), keys_only=args.remap_keys_only)
+    except ValueError as exc:
+        bus.close()
+        print(f"intercept replay: {exc}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    publishers = _Publishers(bus)
+    progress = _Progress((window_last - window_first) / 1e9 / args.rate, enabled=not args.no_progress)
+    sent: Counter = Counter()
+    dropped: Counter = Counter()
+    late_ns: list[int] = []
+    loops = 0
+    started = time.monotonic()
+    try:
+        stop.wait(max(0.0, args.settle_s))
+        while not stop.is_set():
+            loops += 1
+            t0 = time.perf_counter_ns()
+            tape = read_tape(args.files, start_ns, end_ns)
+            for message in _selected(tape, keys_filter):
+                due = t0 + due_offset_ns(message.log_ns, window_first, args.rate)
+                while (wait_ns := due - time.perf_counter_ns()) > 0 and not stop.is_set():
+                    time.sleep(min(wait_ns / 1e9, 0.1))
+                    progress.show((time.perf_counter_ns() - t0) / 1e9, sum(sent.values()), loops)
+                if stop.is_set():
+                    break
+                late_ns.append(time.perf_counter_ns() - due)
+                if _send(publishers, remap, message, dropped):
+                    sent[message.key] += 1
+                progress.show((time.perf_counter_ns() - t0) / 1e9, sum(sent.values()), loops)
+            if not args.loop:
+                break
+        progress.show(progress.total_s, sum(sent.values()), loops, force=True)
+        progress.end()
+        stop.wait(LINGER_S)
+    finally:
+        publishers.close()
+        bus.close()
+    summary = {
+        "published": sum(sent.values()),
+        "dropped": sum(dropped.values()),
+        "dropped_by_reason": dict(dropped),
+        "loops": loops,
+        "wall_s": round(time.monotonic() - started, 3),
+        "late_ms_p95": round(_percentile(late_ns, 95) / 1e6, 3),
+        "late_ms_max": round(max(late_ns, default=0) / 1e6, 3),
+        "per_key": dict(sorted(sent.items())),
+    }
+    print(f"replayed {summary['published']} messages; dropped {summary['dropped']}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(summary))
+    return 0
+
+
+def _selected(tape, keys_filter: KeyFilter):  # noqa: ANN001, ANN202 - generator of TapeMessage
+    for message in tape:
+        if keys_filter(message.key):
+            yield message
+
+
+def _send(publishers: _Publishers, remap: Remap, message: TapeMessage, dropped: Counter) -> bool:
+    try:
+        out = remap.apply(message)
+    except ValueError as exc:
+        reason = str(exc).split(":")[0][:80]
+        if not dropped[reason]:
+            print(f"\nreplay: dropped {message.key}: {exc}", file=sys.stderr)
+        dropped[reason] += 1
+        return False
+    publishers.put(out.key, out.payload)
+    return True
+
+
+def _percentile(values: list[int], q: float) -> float:
+    if not values:
+        return 0.0
+    ordered = sorted(values)
+    return float(ordered[min(len(ordered) - 1, int(round(q / 100 * (len(ordered) - 1))))])
