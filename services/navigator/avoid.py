@@ -26,10 +26,13 @@ class AvoidConfig:
     stop_gap_m: float = 0.15  # free distance ahead of the bumper at which forward motion stops
     corridor_margin_m: float = 0.06  # added to half the body width on each side
     latency_s: float = 0.25  # command-to-motion delay the stopping distance allows for
-    influence_m: float = 0.35  # points closer than this to the body steer the robot away
+    influence_m: float = 0.2  # points ahead of the bumper closer than this to the body steer the robot away
     steer_gain_radps: float = 0.8  # turn rate at zero distance from the body
     max_age_s: float = 0.6  # readings older than this are forgotten
     blocked_gap_m: float = 0.3  # below this gap ahead the way counts as shut
+    guard_m: float = 0.12  # any reading (front or rear ring) this close to the body forbids moving toward it
+    closing_window_s: float = 0.6  # the gap's rate of change is fitted over this window ...
+    closing_range_m: float = 3.0  # ... while the gap is shorter than this
 
 
 @dataclass(frozen=True)
@@ -49,8 +52,10 @@ class SonarPicture:
     def __init__(self, robot: RobotModel, config: AvoidConfig) -> None:
         self.robot = robot
         self.config = config
-        self._units = {s.index: s for s in robot.front_sonars()}
+        self._units = {s.index: s for s in robot.sonars}
+        self._front = {s.index for s in robot.front_sonars()}
         self._ranges: dict[int, tuple[float, int]] = {}
+        self._gaps: list[tuple[int, float]] = []
         self.max_range_m = robot.sonar_max_range_m
 
     def update(self, sonar: Sonar) -> None:
@@ -65,17 +70,59 @@ class SonarPicture:
         horizon = int(self.config.max_age_s * 1e9)
         return {i: r for i, (r, t) in self._ranges.items() if stamp_ns - t <= horizon}
 
-    def points(self, stamp_ns: int) -> np.ndarray:
-        """(N, 2) obstacle points in the robot frame (x forward, y left), metres; max-range readings omitted."""
+    def points(self, stamp_ns: int, rear: bool = False) -> np.ndarray:
+        """(N, 2) obstacle points in the robot frame (x forward, y left), metres, of the front sonars (or the
+        rear ring's with `rear`); max-range readings omitted."""
         half_cone = 0.5 * self.robot.sonar_cone_rad
         pts = []
         for i, r in self.fresh(stamp_ns).items():
+            if (i in self._front) == rear:
+                continue
             if r >= 0.98 * self.max_range_m or r < self.robot.sonar_min_range_m * 0.5:
                 continue
             u = self._units[i]
             for h in (u.heading_rad - half_cone, u.heading_rad, u.heading_rad + half_cone):
                 pts.append((u.x_m + r * math.cos(h), u.y_m + r * math.sin(h)))
         return np.asarray(pts, dtype=np.float64).reshape(-1, 2)
+
+    def closing_mps(self, gap_m: float, stamp_ns: int, v_mps: float, omega_radps: float) -> float:
+        """The closing speed of the obstacle ahead (see `closing_speed`); zero while turning, when the
+        corridor sweeps over other things."""
+        horizon = stamp_ns - int(self.config.closing_window_s * 1e9)
+        if abs(omega_radps) > 0.3 or not math.isfinite(gap_m) or gap_m > self.config.closing_range_m:
+            self._gaps = []
+            return 0.0
+        self._gaps = [(t, g) for t, g in self._gaps if horizon <= t < stamp_ns] + [(stamp_ns, gap_m)]
+        return closing_speed(self._gaps, v_mps)
+
+
+def closing_speed(gaps: list[tuple[int, float]], v_mps: float) -> float:
+    """How fast whatever is ahead approaches on its own (≥ 0): the fitted rate at which the gap (stamp ns,
+    metres) shrinks, less the robot's own speed."""
+    if len(gaps) < 4:
+        return 0.0
+    t = np.array([x[0] for x in gaps], dtype=np.float64) * 1e-9
+    g = np.array([x[1] for x in gaps])
+    slope = float(np.polyfit(t - t[-1], g, 1)[0])
+    return float(np.clip(-slope - max(v_mps, 0.0), 0.0, 2.0))
+
+
+def guard(
+    v_mps: float, points_front: np.ndarray, points_rear: np.ndarray, robot: RobotModel, config: AvoidConfig
+) -> float:
+    """Forbid translating toward any reading within `guard_m` of the body (people walk into robots)."""
+    pts = np.vstack([points_front, points_rear])
+    if not len(pts):
+        return v_mps
+    x, y = pts[:, 0], pts[:, 1]
+    dx = np.maximum(np.maximum(x - robot.length_front_m, -robot.length_rear_m - x), 0.0)
+    dy = np.maximum(np.abs(y) - 0.5 * robot.width_m, 0.0)
+    close = np.hypot(dx, dy) < config.guard_m
+    if v_mps > 0 and (close & (x > 0)).any():
+        return 0.0
+    if v_mps < 0 and (close & (x < 0)).any():
+        return 0.0
+    return v_mps
 
 
 def avoid(
@@ -85,6 +132,7 @@ def avoid(
     robot: RobotModel,
     config: AvoidConfig,
     turn_when_blocked: bool,
+    closing_mps: float = 0.0,
 ) -> AvoidResult:
     """Filter a desired (v, ω) through the obstacle points seen in the robot frame."""
     half_w = 0.5 * robot.width_m + config.corridor_margin_m
@@ -99,13 +147,16 @@ def avoid(
         dx = np.maximum(np.maximum(x - robot.length_front_m, -robot.length_rear_m - x), 0.0)
         dy = np.maximum(np.abs(y) - 0.5 * robot.width_m, 0.0)
         d = np.hypot(dx, dy)
-        near = (d < config.influence_m) & (x > 0)
+        near = (d < config.influence_m) & (x > robot.length_front_m)  # not walls alongside
         if near.any():
             push = (1.0 - d[near] / config.influence_m) * -np.sign(y[near] + 1e-9)
             steer = config.steer_gain_radps * float(push[np.argmax(np.abs(push))])
+    # Stop within the room left, while the obstacle keeps coming at closing speed c:
+    # v²/(2a) + v·(t + c/a) ≤ room.
     a = robot.trans_decel_mps2
     room = max(0.0, gap - config.stop_gap_m)
-    v_cap = -a * config.latency_s + math.sqrt((a * config.latency_s) ** 2 + 2 * a * room)
+    b = config.latency_s + closing_mps / a
+    v_cap = -a * b + math.sqrt((a * b) ** 2 + 2 * a * room)
     blocked = gap < config.blocked_gap_m
     v, w = v_mps, omega_radps
     if v > v_cap:

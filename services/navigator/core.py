@@ -30,7 +30,7 @@ from schemas.messages import (
 )
 from schemas.prior_map import PriorMap
 from schemas.robot_model import RobotModel
-from services.navigator.avoid import AvoidConfig, SonarPicture, avoid, to_world
+from services.navigator.avoid import AvoidConfig, SonarPicture, avoid, guard, to_world
 from services.navigator.fsm import reported_mode, select_behaviour
 from services.navigator.grid import OccupancyGrid, rasterize
 from services.navigator.planner import PlannerConfig, path_length_m, plan
@@ -329,8 +329,11 @@ class NavigatorCore:
                 v, w, path = self._wander(now)
             elif behaviour is NavMode.IDLE:
                 v, w = 0.0, 0.0
+            front = self.sonar.points(now)
+            gap = self._gap(now)
+            closing = self.sonar.closing_mps(gap, now, self.limiter.v_mps, self.limiter.omega_radps)
             result = avoid(
-                v, w, self.sonar.points(now), self.robot, self.config.avoid, turn_when_blocked=False
+                v, w, front, self.robot, self.config.avoid, turn_when_blocked=False, closing_mps=closing
             )
             avoiding = result.limiting
             self._track_blocked(now, result.blocked and v > 0.05)
@@ -338,6 +341,10 @@ class NavigatorCore:
             if now < self._backoff_until_ns:
                 v, w = -0.1, 0.0
             v, w = self.limiter.limit(v, w, now)
+            guarded = guard(v, front, self.sonar.points(now, rear=True), self.robot, self.config.avoid)
+            if guarded != v:
+                avoiding = True
+                v = self.limiter.v_mps = guarded  # a hard stop: the limiter's ramp is no use against contact
         mode = reported_mode(behaviour, avoiding)
         command = VelocityCommand(stamp_ns=now, robot_id=self.config.robot_id, v_mps=v, omega_radps=w)
         remaining = None

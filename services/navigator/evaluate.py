@@ -1,0 +1,346 @@
+"""`intercept eval navigator`: the navigator core driving the lockstep simulator's robot.
+
+What it feeds the core, and what stands in for other parts (stated in the JSON too):
+- pose: the simulator's TRUE pose as a converged PoseEstimate (the localizer is evaluated on its own);
+- sonar and odometry: the simulator's SIPs (every 100 ms, the sonar ring's real firing sequence);
+- goals: each target's lookup is answered with the true ground point (the mapping store is evaluated on
+  its own), so this measures planning and driving, not the table.
+
+Scenarios:
+- goals: N random goals on free floor reachable on the inflated map, one after another; success when the
+  core raises GOAL_REACHED within 3x the shortest-path time + 20 s; time ratio = time taken / (shortest
+  path on the inflated grid / cruise speed).
+- wander: exploration for M sim-minutes per world; `stall_events` counts rising edges of the simulated
+  robot's stall flag (a collision: the body was driving into a wall, solid, clutter or person).
+- coverage: wander for 5 sim-minutes, explore vs random walk from the same start; `coverage_frac` is the
+  fraction of camera-visible floor the robot's body (a disc of radius_m) has passed over, of the visible
+  floor it could pass over at all (within radius_m of a point its centre can physically reach).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import replace
+
+import numpy as np
+from scipy import ndimage
+
+from schemas.messages import EventKind, LookupReply, Odometry, PoseEstimate, Sonar, Target
+from schemas.robot_model import robot_model
+from services.navigator.core import NavigatorConfig, NavigatorCore
+from services.navigator.planner import PlannerConfig, path_length_m, plan
+
+DT_S = 0.1
+
+
+class LockstepRun:
+    """One robot of a simulation driven by a navigator core, one 100 ms tick at a time."""
+
+    def __init__(self, world_name: str, seed: int, config: NavigatorConfig) -> None:
+        from sim.simulation import Simulation
+
+        self.sim = Simulation(world_name, seed=seed)
+        self.robot_id = self.sim.robot_ids[0]
+        self.model = robot_model(self.sim.robot(self.robot_id).spec.model)
+        self.prior_map = self.sim.world.load_prior_map()
+        self.core = NavigatorCore(self.prior_map, self.model, replace(config, robot_id=self.robot_id))
+        # Other robots in the world stand still where they start.
+        self._seq = 0
+        self.stalls = 0
+        self.stalls_people = 0
+        self._stalled = False
+        self.trajectory: list[tuple[float, float]] = []
+
+    @property
+    def t_ns(self) -> int:
+        """Sim time in ns."""
+        return int(round(self.sim.t_s * 1e9))
+
+    def tick(self) -> list:
+        """Advance 100 ms: feed the SIPs and the true pose, step the core, apply its command; its events."""
+        sim, rid = self.sim, self.robot_id
+        sim.step(DT_S)
+        for snap in sim.snapshots_since(rid, self._seq):
+            self._seq = snap.seq
+            stamp = int(round(snap.t_s * 1e9))
+            self.core.on_odom(
+                Odometry(
+                    stamp_ns=stamp,
+                    robot_id=rid,
+                    x_m=snap.odom_x_m,
+                    y_m=snap.odom_y_m,
+                    theta_rad=snap.odom_theta_rad,
+                    v_mps=(snap.left_mps + snap.right_mps) / 2,
+                    omega_radps=snap.omega_radps,
+                    left_stall=snap.left_stall,
+                    right_stall=snap.right_stall,
+                    motors_enabled=snap.motors_enabled,
+                    estop_pressed=snap.estop_pressed,
+                )
+            )
+            if snap.sonar:
+                self.core.on_sonar(
+                    Sonar(
+                        stamp_ns=stamp,
+                        robot_id=rid,
+                        ranges_m={s.index: max(0.0, s.range_m) for s in snap.sonar},
+                        max_range_m=self.model.sonar_max_range_m,
+                    )
+                )
+        x, y, th = sim.true_pose(rid)
+        self.trajectory.append((x, y))
+        self.core.on_pose(
+            PoseEstimate(
+                stamp_ns=self.t_ns,
+                robot_id=rid,
+                map_id=self.prior_map.name,
+                x_m=x,
+                y_m=y,
+                theta_rad=th,
+                covariance=(1e-4, 0, 0, 0, 1e-4, 0, 0, 0, 1e-4),
+                converged=True,
+                confidence=1.0,
+                n_particles=0,
+            )
+        )
+        result = self.core.step(self.t_ns)
+        sim.set_command(rid, result.command.v_mps, result.command.omega_radps)
+        stalled = sim.robot(rid).stalled
+        if stalled and not self._stalled:
+            self.stalls += 1
+            from sim.geometry import circles_clearance_m
+
+            if circles_clearance_m(x, y, sim.people_circles()) < sim.scene.clearance_m(x, y):
+                self.stalls_people += 1  # a person walked into the robot's way (people do not avoid it)
+        self._stalled = stalled
+        return result.events
+
+    def give_goal(self, target_id: str, xy: tuple[float, float]) -> None:
+        """A target whose lookup the true ground point answers."""
+        target = Target(
+            stamp_ns=self.t_ns, target_id=target_id, cam_id="truth", pixel=(0.0, 0.0), source="cli"
+        )
+        request = self.core.on_target(target)
+        assert request is not None
+        self.core.on_lookup_reply(
+            target,
+            LookupReply(
+                stamp_ns=self.t_ns,
+                cam_id="truth",
+                direction="pixel_to_ground",
+                query=(0.0, 0.0),
+                known=True,
+                point=xy,
+                uncertainty=0.0,
+                method="truth",
+            ),
+        )
+
+
+def eval_goals(world: str, n_goals: int, seed: int, config: NavigatorConfig) -> dict:
+    """Drive to n random reachable goals in turn."""
+    run = LockstepRun(world, seed, replace(config, wander="off"))
+    rng = np.random.default_rng([seed, 8])
+    shortest_cfg = PlannerConfig(clearance_weight=0.0)
+    xmin, ymin, xmax, ymax = run.prior_map.bounds()
+    reached, ratios, outcomes = 0, [], []
+    for _ in range(3):
+        run.tick()
+    for k in range(n_goals):
+        x0, y0, _ = run.sim.true_pose(run.robot_id)
+        for _ in range(1000):
+            gx, gy = float(rng.uniform(xmin, xmax)), float(rng.uniform(ymin, ymax))
+            if not run.core.grid.is_traversable(np.array([[gx, gy]]))[0] or not run.sim.is_free(gx, gy):
+                continue
+            if math.hypot(gx - x0, gy - y0) < 1.0:
+                continue
+            shortest = plan(run.core.grid, (x0, y0), (gx, gy), shortest_cfg)
+            if shortest is not None:
+                break
+        else:
+            raise RuntimeError(f"no reachable goal found in world {world!r}")
+        ideal_s = path_length_m(shortest) / run.model.cruise_vel_mps
+        budget_s = 3.0 * ideal_s + 20.0
+        run.give_goal(f"g{k}", (gx, gy))
+        t0 = run.sim.t_s
+        outcome = "timeout"
+        while run.sim.t_s - t0 < budget_s:
+            kinds = [e.kind for e in run.tick()]
+            if EventKind.GOAL_REACHED in kinds:
+                outcome = "reached"
+                break
+            if EventKind.GOAL_ABORTED in kinds or EventKind.GOAL_REJECTED in kinds:
+                outcome = "aborted"
+                break
+        took = run.sim.t_s - t0
+        outcomes.append(outcome)
+        if outcome == "reached":
+            reached += 1
+            ratios.append(took / ideal_s)
+        else:
+            run.core.on_target(
+                Target(
+                    stamp_ns=run.t_ns,
+                    target_id=f"g{k}",
+                    cam_id="truth",
+                    pixel=(0.0, 0.0),
+                    source="cli",
+                    cancel=True,
+                )
+            )
+            for _ in range(10):
+                run.tick()
+    return {
+        "goal_world": world,
+        "goals": n_goals,
+        "goal_success_frac": reached / n_goals,
+        "time_ratio_median": float(np.median(ratios)) if ratios else None,
+        "time_ratio_p90": float(np.percentile(ratios, 90)) if ratios else None,
+        "goal_outcomes": {o: outcomes.count(o) for o in sorted(set(outcomes))},
+        "goal_stall_events": run.stalls,
+        "goal_stall_events_people": run.stalls_people,
+    }
+
+
+def eval_wander(worlds: list[str], minutes_each: float, seed: int, config: NavigatorConfig) -> dict:
+    """Explore each world for `minutes_each` sim-minutes; count stalls."""
+    stalls: dict[str, int] = {}
+    people: dict[str, int] = {}
+    explored: dict[str, float] = {}
+    for world in worlds:
+        run = LockstepRun(world, seed, replace(config, wander="explore"))
+        for _ in range(int(round(minutes_each * 60 / DT_S))):
+            run.tick()
+        stalls[world] = run.stalls
+        people[world] = run.stalls_people
+        explored[world] = round(run.core.explored_frac(), 3)
+    return {
+        "stall_events": sum(stalls.values()),
+        "stall_events_by_world": stalls,
+        "stall_events_people": sum(people.values()),
+        "wander_minutes": minutes_each * len(worlds),
+        "explored_frac_by_world": explored,
+    }
+
+
+def visible_floor(
+    run: LockstepRun, cell_m: float = 0.1, centre_clearance_m: float | None = None
+) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:
+    """(visible & coverable mask, the grid's cell centres, origin) over the map bounds. Coverable: within
+    radius_m of a point the robot's centre can be at (clearance ≥ radius_m, or `centre_clearance_m`)."""
+    xmin, ymin, xmax, ymax = run.prior_map.bounds()
+    xs = np.arange(xmin + cell_m / 2, xmax, cell_m)
+    ys = np.arange(ymin + cell_m / 2, ymax, cell_m)
+    gx, gy = np.meshgrid(xs, ys)
+    pts = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    visible = np.zeros(len(pts), bool)
+    for cam in run.sim.world.cameras:
+        visible |= run.sim.renderer(cam.id).ground_visible(pts)
+    radius = run.model.radius_m
+    centre_ok = np.array([run.sim.is_free(float(x), float(y), run.robot_id) for x, y in pts])
+    if centre_clearance_m is not None:
+        centre_ok &= np.array(
+            [run.sim.scene.clearance_m(float(x), float(y)) >= centre_clearance_m for x, y in pts]
+        )
+    k = int(math.ceil(radius / cell_m))
+    yy, xx = np.mgrid[-k : k + 1, -k : k + 1]
+    disk = (xx**2 + yy**2) * cell_m**2 <= radius**2
+    reachable = ndimage.binary_dilation(centre_ok.reshape(gx.shape), structure=disk).ravel()
+    return (visible & reachable).reshape(gx.shape), pts.reshape(*gx.shape, 2), (xmin, ymin)
+
+
+def covered_mask(
+    trajectory: list[tuple[float, float]],
+    shape: tuple[int, int],
+    origin: tuple[float, float],
+    radius_m: float,
+    cell_m: float = 0.1,
+) -> np.ndarray:
+    """Cells whose centre the body (a disc of radius_m) has passed over."""
+    hits = np.zeros(shape, bool)
+    tr = np.asarray(trajectory)
+    c = np.floor((tr[:, 0] - origin[0]) / cell_m).astype(int)
+    r = np.floor((tr[:, 1] - origin[1]) / cell_m).astype(int)
+    ok = (r >= 0) & (r < shape[0]) & (c >= 0) & (c < shape[1])
+    hits[r[ok], c[ok]] = True
+    k = int(math.ceil(radius_m / cell_m))
+    yy, xx = np.mgrid[-k : k + 1, -k : k + 1]
+    return ndimage.binary_dilation(
+        hits, structure=(xx**2 + yy**2) * cell_m**2 <= (radius_m - cell_m / 2) ** 2
+    )
+
+
+def eval_coverage(world: str, minutes: float, seed: int, config: NavigatorConfig) -> dict:
+    """Visible-floor coverage after `minutes` of exploration, and of a random walk from the same start."""
+    out: dict = {"coverage_world": world, "coverage_minutes": minutes}
+    for mode in ("explore", "random"):
+        run = LockstepRun(world, seed, replace(config, wander=mode))
+        target, _, origin = visible_floor(run)
+        at_margin, _, _ = visible_floor(run, centre_clearance_m=run.core.grid.inflation_m)
+        for _ in range(int(round(minutes * 60 / DT_S))):
+            run.tick()
+        cov = covered_mask(run.trajectory, target.shape, origin, run.model.radius_m)
+        name = "coverage_frac" if mode == "explore" else "coverage_frac_random_walk"
+        out[name] = round(float((cov & target).sum() / max(1, target.sum())), 4)
+        out[name + "_at_margin"] = round(float((cov & at_margin).sum() / max(1, at_margin.sum())), 4)
+        out[f"{'coverage' if mode == 'explore' else 'random_walk'}_stall_events"] = run.stalls
+    out["visible_floor_m2"] = round(float(target.sum()) * 0.01, 2)
+    out["visible_floor_at_margin_m2"] = round(float(at_margin.sum()) * 0.01, 2)
+    return out
+
+
+def main(argv: list[str]) -> int:
+    """`intercept eval navigator`: goals, wander and coverage on the lockstep simulator."""
+    ap = argparse.ArgumentParser(prog="intercept eval navigator", description=__doc__.split("\n\n")[0])
+    ap.add_argument(
+        "--world",
+        default="acceptance",
+        help="a world for every scenario, or 'acceptance': goals on office, wander on "
+        "paper+office+hall, coverage on paper",
+    )
+    ap.add_argument("--goals", type=int, default=50, help="number of random goals")
+    ap.add_argument("--wander-minutes", type=float, default=30.0, help="total sim-minutes of wander")
+    ap.add_argument("--coverage-minutes", type=float, default=5.0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--only",
+        choices=["goals", "wander", "coverage"],
+        action="append",
+        help="run only these scenarios (repeatable)",
+    )
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    args = ap.parse_args(argv)
+    if args.world == "acceptance":
+        goal_world, wander_worlds, coverage_world = "office", ["paper", "office", "hall"], "paper"
+    else:
+        goal_world, wander_worlds, coverage_world = args.world, [args.world], args.world
+    only = set(args.only or ["goals", "wander", "coverage"])
+    config = NavigatorConfig(seed=args.seed)
+    t0 = time.monotonic()
+    report: dict = {
+        "peer": "random walk (same core, wander=random) for coverage; shortest path on the inflated map at "
+        "cruise speed for time",
+        "pose_source": "simulator true pose (localizer not in the loop)",
+        "goal_source": "true ground point (mapping store not in the loop)",
+    }
+    if "goals" in only:
+        report |= eval_goals(goal_world, args.goals, args.seed, config)
+    if "wander" in only:
+        report |= eval_wander(wander_worlds, args.wander_minutes / len(wander_worlds), args.seed, config)
+    if "coverage" in only:
+        report |= eval_coverage(coverage_world, args.coverage_minutes, args.seed, config)
+    report["wall_s"] = round(time.monotonic() - t0, 1)
+    if args.json:
+        print(json.dumps(report))
+    else:
+        for k, v in report.items():
+            print(f"{k}: {v}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
