@@ -127,7 +127,7 @@ class Bridge:
             return  # the link was declared lost: these are stale
         for packet in packets:
             if packet.ptype in arcos.SIP_TYPES:
-                self.on_sip(packet.data, received_ns)
+                self.on_sip(packet.data, packet.stamp_ns if packet.stamp_ns is not None else received_ns)
             elif packet.ptype == arcos.CONFIG_TYPE:
                 try:
                     cfg = parse_config(packet.data)

@@ -8,6 +8,7 @@ where count = len(type + data) + 2 and the checksum adds the bytes from the type
 from __future__ import annotations
 
 import struct
+from collections import deque
 from dataclasses import dataclass, field
 
 HEADER = b"\xfa\xfb"
@@ -127,10 +128,12 @@ def decode_int_arg(data: bytes) -> int:
 
 @dataclass(frozen=True, slots=True)
 class Packet:
-    """One checksum-valid packet: its type byte and the data after it (checksum stripped)."""
+    """One checksum-valid packet: its type byte, the data after it (checksum stripped), and when its last
+    byte was received (the `stamp_ns` given to `PacketParser.feed` with that byte, if any)."""
 
     ptype: int
     data: bytes
+    stamp_ns: int | None = field(default=None, compare=False)
 
     def encode(self) -> bytes:
         """The packet's bytes on the wire."""
@@ -160,12 +163,15 @@ class PacketParser:
     A would-be packet whose count is impossible or whose checksum is wrong is dropped and the hunt for a
     header resumes one byte after its `FA`, so a valid packet that a corrupted one swallowed is still found.
     With `stamp_ns` given to `feed`, a partial packet left waiting longer than `gap_timeout_ns` (ARIA: 100 ms)
-    is dropped the same way.
+    is dropped the same way. Each packet carries the stamp of the `feed` call that brought its last byte,
+    so a packet held back behind a corrupted one still gets its own receipt time.
     """
 
     gap_timeout_ns: int = 100_000_000
     stats: ParserStats = field(default_factory=ParserStats)
     _buf: bytearray = field(default_factory=bytearray, repr=False)
+    _base: int = field(default=0, repr=False)  # stream offset of _buf[0]
+    _chunks: deque[tuple[int, int]] = field(default_factory=deque, repr=False)  # (end offset, stamp_ns)
     _last_data_ns: int | None = field(default=None, repr=False)
     _drops: list[str] = field(default_factory=list, repr=False)
 
@@ -184,6 +190,7 @@ class PacketParser:
             out += self._expire()
         if stamp_ns is not None and data:
             self._last_data_ns = stamp_ns
+            self._chunks.append((self._base + len(self._buf) + len(data), stamp_ns))
         self._buf += data
         out += self._scan()
         return out
@@ -194,7 +201,7 @@ class PacketParser:
 
     def reset(self) -> None:
         """Forget any partial packet (e.g. after reconnecting)."""
-        self._buf.clear()
+        self._consume(len(self._buf))
         self._last_data_ns = None
 
     def _expire(self) -> list[Packet]:
@@ -205,13 +212,26 @@ class PacketParser:
             start = self._buf.find(HEADER)
             if start < 0:
                 self.stats.garbage_bytes += len(self._buf)
-                self._buf.clear()
+                self._consume(len(self._buf))
                 return out
             self.stats.stale_partial += 1
             self._note("partial packet expired (gap in data)")
             self.stats.garbage_bytes += start + 1
-            del self._buf[: start + 1]
+            self._consume(start + 1)
             out += self._scan()
+
+    def _consume(self, n: int) -> None:
+        del self._buf[:n]
+        self._base += n
+        while self._chunks and self._chunks[0][0] <= self._base:
+            self._chunks.popleft()
+
+    def _stamp_of(self, end: int) -> int | None:
+        target = self._base + end
+        for chunk_end, stamp in self._chunks:
+            if chunk_end >= target:
+                return stamp
+        return None
 
     def take_drops(self) -> list[str]:
         """The reasons for the drops since the last call (at most 1024 kept; the stats count them all)."""
@@ -252,7 +272,7 @@ class PacketParser:
                 break
             body = bytes(buf[start + 3 : end - 2])
             if checksum(body) == (buf[end - 2] << 8) | buf[end - 1]:
-                out.append(Packet(body[0], body[1:]))
+                out.append(Packet(body[0], body[1:], self._stamp_of(end) if self._chunks else None))
                 self.stats.packets += 1
                 pos = end
             else:
@@ -261,5 +281,5 @@ class PacketParser:
                 self.stats.garbage_bytes += 1
                 pos = start + 1
         if pos:
-            del buf[:pos]
+            self._consume(pos)
         return out

@@ -146,3 +146,44 @@ def test_bridge_link_loss_faults_stops_publishing_and_resumes(
     sim_robot.unfreeze()
     wait_for(lambda: events.events(EventKind.ROBOT_OK, since=t_freeze), 5.0, "ROBOT_OK after SIPs resume")
     wait_for(lambda: odom.since(time.monotonic() - 0.3), 2.0, "odometry after SIPs resume")
+
+
+def test_bridge_survives_a_noisy_line_and_never_publishes_a_malformed_reading(
+    bus: Bus, start_service, sim_robot: SimRobot
+) -> None:
+    from schemas.messages import Health
+    from tests.bridge.noisy_line import NoisyLine
+
+    line = NoisyLine(sim_robot.tcp.port, seed=4, rate=0.25).start()
+    try:
+        odom, sonar, events = _listen(bus)
+        health = Collector()
+        bus.subscribe(bus.keys.health("bridge", ROBOT), Health, health)
+        bridge = _start_bridge(start_service, f"socket://127.0.0.1:{line.port}")
+        wait_for(lambda: events.events(EventKind.ROBOT_OK), 10.0, "ROBOT_OK")
+        line.noisy.set()
+        t_noise = time.monotonic()
+        _drive(bus, 0.2, 4.0)
+        noisy = odom.since(t_noise)
+        assert line.corruptions >= 5
+        assert bridge.proc.poll() is None  # still running
+        assert len(noisy) >= 15  # the SIPs the noise did not hit still get through
+        with sim_robot.sim.lock:  # what the robot really sent: its odometry at each SIP
+            sent = [(s.odom_x_m, s.odom_y_m, s.odom_theta_rad) for s in sim_robot.sim.robot(ROBOT).snapshots]
+        for o in noisy:  # every published reading is one the robot sent, never one built from noise
+            assert any(
+                abs(o.x_m - x) < 0.001 and abs(o.y_m - y) < 0.001 and abs(o.theta_rad - th) < 0.002
+                for x, y, th in sent
+            ), o
+            assert abs(o.v_mps) <= 0.25 and 11.0 < o.battery_v < 14.0
+        assert all(b.x_m >= a.x_m for a, b in zip(noisy, noisy[1:], strict=False))  # in order
+        assert all(set(s.ranges_m) <= set(range(16)) for s in sonar.since(t_noise))
+        wait_for(
+            lambda: (
+                health.since(t_noise) and health.since(t_noise)[-1].drop_reasons.get("bad checksum", 0) > 0
+            ),
+            5.0,
+            "bad checksums counted in health",
+        )
+    finally:
+        line.stop()

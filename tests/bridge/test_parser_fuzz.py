@@ -128,6 +128,17 @@ def test_parser_drops_stale_partial_packet_after_gap() -> None:
     assert parser.stats.stale_partial == 1
 
 
+def test_packets_held_behind_a_fake_header_keep_their_own_receipt_stamps() -> None:
+    sips = [ref_sip(x=i) for i in range(4)]
+    parser = arcos.PacketParser()
+    out = parser.feed(b"\xfa\xfb\x90" + sips[0], stamp_ns=1000)  # a fake header claiming 144 bytes
+    out += parser.feed(sips[1], stamp_ns=1050)
+    out += parser.feed(sips[2], stamp_ns=1090)
+    out += parser.feed(sips[3] + bytes(100), stamp_ns=1120)  # now the fake packet is complete: bad checksum
+    assert [p.encode() for p in out] == sips
+    assert [p.stamp_ns for p in out] == [1000, 1050, 1090, 1120]
+
+
 def test_parser_handles_packet_split_at_every_byte() -> None:
     good = ref_sip(x=5, sonars={0: 1000, 3: 250})
     for cut in range(len(good) + 1):
