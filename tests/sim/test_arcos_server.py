@@ -12,7 +12,7 @@ import serial
 
 from sim.arcos_server import ArcosPtyServer, ArcosSession
 from sim.simulation import Simulation
-from sim.world import OdometryError
+from sim.world import OdometryError, SonarBehaviour
 from tests.sim.arcos_client import (
     PacketReader,
     Unwrapper,
@@ -400,3 +400,26 @@ def test_a_new_client_finding_sips_running_closes_and_handshakes_again():
     link.step(0.2)
     assert len(link.sips()) == 2
     assert link.session.counters["not_open"] == 0
+
+
+@pytest.mark.parametrize(("model", "dist_conv", "range_conv"), [("p2dx", 0.84, 0.268), ("p3dx-sh", 1.0, 1.0)])
+def test_other_models_report_their_own_subclass_and_conversion_factors(model, dist_conv, range_conv):
+    world = box_world(watchdog_ms=0, sonar=SonarBehaviour(sigma_m=0, sigma_rel=0, p_max_range=0, p_short=0))
+    world = world.model_copy(update={"robots": (world.robots[0].model_copy(update={"model": model}),)})
+    sim = Simulation(world, seed=0)
+    link = LockstepLink(sim)
+    for n in (0, 1):
+        link.send(pkt(n))
+        link.reader.next(0.0)
+    link.send(pkt(2))
+    assert link.reader.next(0.0)[1].split(b"\0")[:3] == [b"MobileSim", b"Pioneer", model.encode()]
+    link.send(cmd_int(1, 1) + cmd_int(VEL, 250))
+    link.step(3.0)
+    link.send(pkt(STOP))
+    link.step(1.5)
+    sips = link.sips()
+    odom_x_mm = sim.odometry("r1")[0] * 1000
+    assert sips[-1].xpos == round(odom_x_mm / dist_conv)
+    side_mm = (2.0 - 0.136) * 1000  # unit 0 looks left at the north wall, head-on
+    last_0 = [s.sonar[0] for s in sips if 0 in s.sonar][-1]
+    assert last_0 * range_conv == pytest.approx(side_mm, abs=2 * range_conv + 1)
