@@ -181,7 +181,7 @@ class Bridge:
             self.link.drop(reason)
         if not self.fault_raised:
             self.fault_raised = True
-            text = f"lost robot on {self.source}: {reason}; reconnecting"
+            text = f"lost robot on {self.source}: {reason}; reconnecting"[:1000]
             self.ctx.set_status("fault", text)
             self.ctx.event(EventKind.ROBOT_FAULT, text, severity="alarm", robot_id=self.robot_id)
 
@@ -190,7 +190,7 @@ class Bridge:
         if not self.fault_raised:
             self.fault_raised = True
             self.ctx.set_status("fault", reason)
-            self.ctx.event(EventKind.ROBOT_FAULT, reason, severity="alarm", robot_id=self.robot_id)
+            self.ctx.event(EventKind.ROBOT_FAULT, reason[:1000], severity="alarm", robot_id=self.robot_id)
         else:
             self.ctx.log.debug("connect failed: %s", reason)
 

@@ -90,7 +90,7 @@ def test_bridge_estop_latches_over_commands_until_cleared(
     bus: Bus, start_service, sim_robot: SimRobot
 ) -> None:
     odom, _, events = _listen(bus)
-    _start_bridge(start_service, sim_robot.tcp_url)
+    bridge = _start_bridge(start_service, sim_robot.tcp_url)
     wait_for(lambda: events.events(EventKind.ROBOT_OK), 10.0, "ROBOT_OK")
     _drive(bus, 0.25, 1.2)
     assert sim_robot.true_v_mps == pytest.approx(0.25, abs=1e-6)
@@ -112,6 +112,13 @@ def test_bridge_estop_latches_over_commands_until_cleared(
     assert sim_robot.true_v_mps == 0.0
     _drive(bus, 0.25, 1.2)
     assert sim_robot.true_v_mps == pytest.approx(0.25, abs=1e-6)
+
+    # A clean stop: ENABLE 0 then CLOSE, so the robot's motors are off and its session is over.
+    assert bridge.stop() == 0
+    robot = sim_robot.sim.robot(ROBOT)
+    wait_for(lambda: not robot.link_active, 2.0, "the robot's session to close")
+    assert not robot.motors_enabled
+    assert sim_robot.tcp.counters.get("unknown_command", 0) == 0
 
 
 def test_bridge_link_loss_faults_stops_publishing_and_resumes(
