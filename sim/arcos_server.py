@@ -195,9 +195,10 @@ class ArcosSession:
 
     def _open(self) -> None:
         robot = self.robot
+        if not self.is_open:
+            robot.open_links += 1
         self.is_open = True
         self.sync_state = 3
-        robot.link_active = True
         robot.note_command(self.sim.t_s)
         robot.motors_enabled = True
         robot.sonar_enabled = True
@@ -208,10 +209,10 @@ class ArcosSession:
     def _end(self) -> None:
         if self.is_open:
             log.info("%s robot %s: session closed", self.source, self.robot.id)
+            self.robot.open_links = max(0, self.robot.open_links - 1)
+            self.robot.stop()
         self.is_open = False
         self.sync_state = 0
-        self.robot.stop()
-        self.robot.link_active = False
 
     def close(self) -> None:
         """The link is gone: stop the robot, end the session."""

@@ -107,7 +107,7 @@ class SimRobot:
     sonar_enabled: bool = True
     estop_pressed: bool = False
     battery_v: float = 12.8
-    link_active: bool = False
+    open_links: int = 0  # ARCOS sessions open on this robot; the watchdog runs while there is one
     last_command_t_s: float = 0.0
     watchdog_tripped: bool = False
     limits: MotionLimits = field(init=False)
@@ -234,7 +234,7 @@ class SimRobot:
     def step(self, t_s: float, dt_s: float, scene: Scene, circles: np.ndarray | None) -> None:
         """Advance from sim time `t_s` by `dt_s`: controller, motion with collisions, odometry, sonar, SIP."""
         if (
-            self.link_active
+            self.open_links > 0
             and self.watchdog_s > 0
             and t_s - self.last_command_t_s > self.watchdog_s
             and not self.watchdog_tripped
