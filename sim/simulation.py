@@ -51,6 +51,7 @@ class Simulation:
         self._t_target_s = 0.0
         self._renderers: dict[str, Any] = {}
         self._people_fn = _people_positions_fn()
+        self._keyframes: tuple[tuple[float, dict], tuple[float, dict]] = ((-1.0, {}), (-1.0, {}))
         self._people: dict[str, tuple[float, float]] = self._people_at(0.0)
 
     # ---------------------------------------------------------------------------------------- clock
@@ -86,10 +87,37 @@ class Simulation:
         self._steps += 1
 
     # ---------------------------------------------------------------------------------------- people
+    PEOPLE_KEYFRAME_S = 0.1
+
     def _people_at(self, t_s: float) -> dict[str, tuple[float, float]]:
+        """People on stage at `t_s`: exact at 100 ms keyframes, linear in between (paths are polylines)."""
         if self._people_fn is None or not self.world.people:
             return {}
-        return {k: v for k, v in self._people_fn(self.world, t_s).items() if v is not None}
+        k = math.floor(t_s / self.PEOPLE_KEYFRAME_S + 1e-9)
+        t0, t1 = k * self.PEOPLE_KEYFRAME_S, (k + 1) * self.PEOPLE_KEYFRAME_S
+        if self._keyframes[0][0] != t0:
+            self._keyframes = (
+                (self._keyframe(t0), self._keyframe(t1))
+                if self._keyframes[1][0] != t0
+                else (self._keyframes[1], self._keyframe(t1))
+            )
+        (_, a), (_, b) = self._keyframes
+        f = (t_s - t0) / self.PEOPLE_KEYFRAME_S
+        if f < 1e-9:
+            return {n: p for n, p in a.items() if p is not None}
+        out = {}
+        for name, pa in a.items():
+            pb = b.get(name)
+            if pa is not None and pb is not None:
+                out[name] = (pa[0] + f * (pb[0] - pa[0]), pa[1] + f * (pb[1] - pa[1]))
+            elif pa is not None or pb is not None:  # entering or leaving the stage: ask for the exact time
+                exact = self._people_fn(self.world, t_s).get(name)
+                if exact is not None:
+                    out[name] = exact
+        return out
+
+    def _keyframe(self, t_s: float) -> tuple[float, dict[str, tuple[float, float] | None]]:
+        return t_s, self._people_fn(self.world, t_s)
 
     def people(self) -> dict[str, tuple[float, float]]:
         """People on stage now: name -> (x m, y m)."""
