@@ -10,8 +10,9 @@ Foreground (`classify`), W4's test with k = 4:  I < N - kD  or  I > M + kD  in a
 Lighting:
   - normalize: each frame is scaled by one gain so its background pixels (those that were background in the
     previous frame, on a sparse grid) match the model's reference brightness -- removes global flicker/drift;
-  - update: every `update_interval_s` of stamps, the reference lambda moves toward the normalized frame by
-    alpha = interval / update_tau_s, only where the pixel is background and not next to foreground;
+  - update: each frame, one band of rows of the reference lambda moves toward the normalized frame by
+    alpha = (time since that band's last update) / update_tau_s, only where the pixel is background and not
+    within 4 px of foreground;
     N and M are kept as fixed offsets below/above lambda, so the whole learned range follows slow change.
 """
 
@@ -41,7 +42,8 @@ class W4Params:
     gain_grid_px: int = 8
     """the gain is estimated on every n-th pixel in both directions"""
     update_tau_s: float = 30.0
-    update_interval_s: float = 0.25
+    update_bands: int = 16
+    """the update touches one of this many horizontal bands per frame"""
     shadow_suppression: bool = True
     shadow_ratio: tuple[float, float] = (0.4, 0.8)
     """a foreground pixel whose every channel is this fraction of the background reference is a shadow"""
@@ -81,7 +83,9 @@ class W4Background:
         self._pairs: list[tuple[np.ndarray, np.ndarray]] = []
         self.gain = 1.0
         self._bg_prev: np.ndarray | None = None
-        self._last_update_ns: int | None = None
+        self._band = 0
+        self._band_ns: list[int | None] = [None] * self.p.update_bands
+        self._dilate_kernel = np.ones((9, 9), np.uint8)
         self.n = self.m = self.d = self.median = None
 
     @property
@@ -151,12 +155,22 @@ class W4Background:
         self._ref_grid = self._ref[::g, ::g]
         self.ready = True
 
-    def _bounds(self) -> None:
-        self._lo = np.clip(self._ref - self._span_lo, 0, 255).astype(np.uint8)
-        self._hi = np.clip(self._ref + self._span_hi, 0, 255).astype(np.uint8)
+    def _bounds(self, rows: slice = slice(None)) -> None:
+        """uint8 classification bounds ref - (lambda - N + kD) and ref + (M - lambda + kD) on some rows."""
+        if rows == slice(None):
+            self._lo, self._hi, self._shadow_lo, self._shadow_hi = (
+                np.empty(self._ref.shape, np.uint8) for _ in range(4)
+            )
+        ref = self._ref[rows]
         lo, hi = self.p.shadow_ratio
-        self._shadow_lo = np.clip(self._ref * lo, 0, 255).astype(np.uint8)
-        self._shadow_hi = np.clip(self._ref * hi, 0, 255).astype(np.uint8)
+        for out, v in (
+            (self._lo, cv2.subtract(ref, self._span_lo[rows])),
+            (self._hi, cv2.add(ref, self._span_hi[rows])),
+            (self._shadow_lo, ref * np.float32(lo)),
+            (self._shadow_hi, ref * np.float32(hi)),
+        ):
+            # clamp at 0 first: convertScaleAbs saturates at 255 but would fold negatives up
+            out[rows] = cv2.convertScaleAbs(cv2.max(v, 0.0))
 
     # ------------------------------------------------------------------------------------------- per frame
     def normalize(self, image: np.ndarray) -> np.ndarray:
@@ -167,7 +181,7 @@ class W4Background:
         sub = image[::g, ::g]
         ref = self._ref_grid
         if self._bg_prev is not None:
-            sel = self._bg_prev[::g, ::g]
+            sel = self._bg_prev
             if sel.mean() > 0.2:
                 sub, ref = sub[sel], ref[sel]
         gain = float((sub.sum(dtype=np.float64) + 1.0) / (ref.sum(dtype=np.float64) + 1.0))
@@ -193,21 +207,27 @@ class W4Background:
         cv2.bitwise_and(fg[roi], cv2.bitwise_not(shadow), dst=fg[roi])
 
     def update(self, image: np.ndarray, fg: np.ndarray, stamp_ns: int) -> None:
-        """Slow update of the reference where pixels stay background; remembers this frame's background."""
-        self._bg_prev = fg == 0
-        if self._last_update_ns is None:
-            self._last_update_ns = stamp_ns
-            return
-        dt_s = (stamp_ns - self._last_update_ns) / 1e9
-        if dt_s < self.p.update_interval_s:
-            return
-        self._last_update_ns = stamp_ns
-        alpha = min(1.0, dt_s / self.p.update_tau_s)
-        keep = cv2.bitwise_not(cv2.dilate(fg, np.ones((9, 9), np.uint8)))
-        cv2.accumulateWeighted(image, self._ref, alpha, mask=keep)
-        self._bounds()
+        """Slow update of the reference where pixels stay background; remembers this frame's background.
+
+        One horizontal band of rows per frame (round robin over update_bands), so the cost is the same every
+        frame; each band moves by alpha = (time since that band's last update) / update_tau_s.
+        """
         g = self.p.gain_grid_px
-        self._ref_grid = self._ref[::g, ::g]
+        self._bg_prev = fg[::g, ::g] == 0
+        nb = self.p.update_bands
+        h = fg.shape[0]
+        b = self._band
+        self._band = (b + 1) % nb
+        last = self._band_ns[b]
+        self._band_ns[b] = stamp_ns
+        if last is None or stamp_ns <= last:
+            return
+        alpha = min(1.0, (stamp_ns - last) / 1e9 / self.p.update_tau_s)
+        r0, r1 = b * h // nb, (b + 1) * h // nb
+        m0, m1 = max(0, r0 - 4), min(h, r1 + 4)  # margin so the dilation sees foreground across the band edge
+        keep = cv2.bitwise_not(cv2.dilate(fg[m0:m1], self._dilate_kernel))[r0 - m0 : r1 - m0]
+        cv2.accumulateWeighted(image[r0:r1], self._ref[r0:r1], alpha, mask=keep)
+        self._bounds(slice(r0, r1))
 
     def apply(self, image: np.ndarray, stamp_ns: int) -> np.ndarray | None:
         """One frame through the model: learn while learning (returns None), else the foreground mask."""

@@ -61,21 +61,31 @@ class BlobExtractor:
         return mask
 
     def extract(self, clean_mask: np.ndarray) -> tuple[list[BlobFeatures], np.ndarray]:
-        """Blobs of at least min_area_px in a cleaned mask, largest first, and the label image."""
+        """Blobs of at least min_area_px in a cleaned mask, largest first, and the label image of the
+        mask's foreground bounding box (labels[v - y0, u - x0]; see `label_origin`)."""
+        x0, y0, w0, h0 = cv2.boundingRect(clean_mask)  # label only the part that has foreground
+        self.label_origin = (x0, y0)
+        if w0 == 0 or h0 == 0:
+            return [], np.zeros((0, 0), np.uint16)
+        roi = clean_mask[y0 : y0 + h0, x0 : x0 + w0]
         try:  # 16-bit labels halve the memory traffic; a mask with more than 65535 regions needs 32
-            n, labels, stats, cents = cv2.connectedComponentsWithStats(
-                clean_mask, connectivity=8, ltype=cv2.CV_16U
-            )
+            n, labels, stats, cents = cv2.connectedComponentsWithStats(roi, connectivity=8, ltype=cv2.CV_16U)
         except cv2.error:
-            n, labels, stats, cents = cv2.connectedComponentsWithStats(clean_mask, connectivity=8)
+            n, labels, stats, cents = cv2.connectedComponentsWithStats(roi, connectivity=8)
         blobs: list[BlobFeatures] = []
         for i in range(1, n):
             x, y, w, h, area = (int(v) for v in stats[i])
             if area < self.p.min_area_px:
                 continue
-            contact = self._contact(labels, i, x, y, w, h)
+            cu, cv_ = self._contact(labels, i, x, y, w, h)
             blobs.append(
-                BlobFeatures(i, area, (x, y, w, h), (float(cents[i][0]), float(cents[i][1])), contact)
+                BlobFeatures(
+                    i,
+                    area,
+                    (x + x0, y + y0, w, h),
+                    (float(cents[i][0]) + x0, float(cents[i][1]) + y0),
+                    (cu + x0, cv_ + y0),
+                )
             )
         blobs.sort(key=lambda b: -b.area_px)
         return blobs, labels

@@ -131,7 +131,7 @@ def test_slow_uneven_lighting_drift_is_absorbed_where_pixels_stay_background() -
     rng = np.random.default_rng(3)
     scene = _textured(4)
     ramp = np.linspace(0.0, 1.0, scene.shape[1], dtype=np.float32)[None, :, None]
-    bg = W4Background(W4Params(train_s=1.0, update_tau_s=5.0, update_interval_s=0.2))
+    bg = W4Background(W4Params(train_s=1.0, update_tau_s=5.0))
     stale = W4Background(W4Params(train_s=1.0, update_tau_s=1e9))
     fps, n = 10.0, 600  # one minute, the left edge unchanged and the right edge 30 % brighter at the end
     last = {}
