@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import time
 import zlib
+from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -23,6 +24,7 @@ import cv2
 import numpy as np
 
 from schemas.robot_model import RobotModel, robot_model
+from sim import camera_bodies as bodies
 from sim.world import CameraSpec, World
 
 CEILING_BGR = np.array([72.0, 72.0, 76.0])
@@ -60,6 +62,22 @@ class Render:
     t_s: float
     gain: float
 
+
+STATIC_CACHE_SIZE = 8  # static scenes kept per process (about 12 MB each at 640 x 480)
+_STATIC_CACHE: OrderedDict[tuple, dict[str, np.ndarray]] = OrderedDict()
+_STATIC_FIELDS = (
+    "static_bgr",
+    "_static_dark",
+    "depth_m",
+    "floor_mask",
+    "valid_mask",
+    "_rx",
+    "_ry",
+    "_rz",
+    "_fx",
+    "_fy",
+    "_fz",
+)
 
 # ---------------------------------------------------------------------------------------------------------
 # Lens model
@@ -234,66 +252,6 @@ def _in_polygon(s: np.ndarray, w: np.ndarray, poly: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------------------------
-# Moving bodies: analytic ray intersections (origins (..., 3) or (3,), unit directions (..., 3) or (3,))
-
-
-def _ray_box(o, d, centre, yaw, lo, hi):
-    """Rays into a yawed box (local bounds lo, hi about `centre`): entry distance (inf = miss), the local
-    axis of the entry face (0 x, 1 y, 2 z) and the entry point in the box frame (..., 3)."""
-    c, s = math.cos(yaw), math.sin(yaw)
-    rel = o - centre
-    lo_ = (c * rel[..., 0] + s * rel[..., 1], -s * rel[..., 0] + c * rel[..., 1], rel[..., 2])
-    ld = (c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1], d[..., 2])
-    t_near = t_far = axis = None
-    for k in range(3):
-        dk = np.where(np.abs(ld[k]) < 1e-12, 1e-12, ld[k])
-        t1 = (lo[k] - lo_[k]) / dk
-        t2 = (hi[k] - lo_[k]) / dk
-        tn, tf = np.minimum(t1, t2), np.maximum(t1, t2)
-        if t_near is None:
-            t_near, t_far, axis = tn, tf, np.zeros(np.shape(tn), np.int8)
-        else:
-            axis = np.where(tn > t_near, np.int8(k), axis)
-            t_near, t_far = np.maximum(t_near, tn), np.minimum(t_far, tf)
-    hit = (t_far >= t_near) & (t_near > 1e-6)
-    t = np.where(hit, t_near, np.inf)
-    tt = np.where(hit, t_near, 0.0)
-    entry = np.stack([lo_[k] + tt * ld[k] for k in range(3)], axis=-1)
-    return t, axis, entry
-
-
-def _ray_cylinder(o, d, cx, cy, z0, z1, r):
-    """Distance to an upright cylinder (side or top cap) and whether the hit is on the side."""
-    ox, oy, oz = o[..., 0] - cx, o[..., 1] - cy, o[..., 2]
-    dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
-    a = dx * dx + dy * dy
-    b = ox * dx + oy * dy
-    c = ox * ox + oy * oy - r * r
-    disc = b * b - a * c
-    with np.errstate(invalid="ignore", divide="ignore"):
-        t_side = (-b - np.sqrt(disc)) / a
-        z_side = oz + t_side * dz
-        side_ok = (disc >= 0) & (a > 1e-12) & (t_side > 1e-6) & (z_side >= z0) & (z_side <= z1)
-        t_cap = (z1 - oz) / dz
-        px, py = ox + t_cap * dx, oy + t_cap * dy
-        cap_ok = (dz < -1e-9) & (t_cap > 1e-6) & (px * px + py * py <= r * r)
-    t_side = np.where(side_ok, t_side, np.inf)
-    t_cap = np.where(cap_ok, t_cap, np.inf)
-    return np.minimum(t_side, t_cap), t_side <= t_cap
-
-
-def _ray_sphere(o, d, centre, r):
-    """Distance to a sphere along unit rays."""
-    oc = o - centre
-    b = (oc * d).sum(axis=-1) if np.ndim(d) > 1 or np.ndim(oc) > 1 else float(oc @ d)
-    c = (oc * oc).sum(axis=-1) - r * r
-    disc = b * b - c
-    with np.errstate(invalid="ignore"):
-        t = -b - np.sqrt(disc)
-    return np.where((disc >= 0) & (t > 1e-6), t, np.inf)
-
-
-# ---------------------------------------------------------------------------------------------------------
 
 
 class CameraRenderer:
@@ -309,6 +267,7 @@ class CameraRenderer:
         self.R, self.t = spec.world_to_camera()
         self.rvec = cv2.Rodrigues(self.R)[0]
         self.eye = np.asarray(spec.position_m, dtype=np.float64)
+        self._eye_xyz = tuple(float(c) for c in self.eye)  # Python floats keep float32 maths float32
         self.r_valid = _valid_radius(self.dist)
         light = np.asarray(world.lighting.light_direction, dtype=np.float64)
         self.light = light / np.linalg.norm(light)
@@ -319,10 +278,37 @@ class CameraRenderer:
             np.random.default_rng([int(world.seed) & 0xFFFFFFFF, 7]).uniform(0, 2 * np.pi)
         )
         self._person_index = {p.name: k for k, p in enumerate(world.people)}
-        self._faces = _static_faces(world)
-        self._build_floor_maps()
-        self._cast_static(max(1, int(supersample)))
+        # Nearest planes first: a face cannot be hit by rays already stopped closer than its plane.
+        self._faces = sorted(_static_faces(world), key=lambda f: abs(float(f.normal @ (self.eye - f.p0))))
+        key = (
+            world.model_dump_json(exclude={"people", "robots", "http_port"}),
+            spec.model_dump_json(exclude={"noise_sigma", "jpeg_quality", "fps"}),
+            max(1, int(supersample)),
+        )
+        cached = _STATIC_CACHE.get(key)
+        if cached is None:
+            self._build_floor_maps()
+            self._cast_static(key[2])
+            cached = {name: getattr(self, name) for name in _STATIC_FIELDS}
+            for arr in cached.values():
+                arr.flags.writeable = False
+            _STATIC_CACHE[key] = cached
+            while len(_STATIC_CACHE) > STATIC_CACHE_SIZE:
+                _STATIC_CACHE.popitem(last=False)
+        else:
+            _STATIC_CACHE.move_to_end(key)
+            self.__dict__.update(cached)
         self._build_noise_bank()
+
+    @property
+    def rays(self) -> np.ndarray:
+        """Unit world-frame viewing ray of every pixel, (H, W, 3)."""
+        return np.stack([self._rx, self._ry, self._rz], axis=-1)
+
+    @property
+    def floor_xyz(self) -> np.ndarray:
+        """The floor point (m) each pixel sees, (H, W, 3); NaN where it sees no floor."""
+        return np.stack([self._fx, self._fy, self._fz], axis=-1)
 
     # ----- geometry --------------------------------------------------------------------------------------
 
@@ -530,6 +516,7 @@ class CameraRenderer:
         lit, dark = self._floor_colour(p_floor)
         lit[~is_floor] = CEILING_BGR
         dark[~is_floor] = CEILING_BGR
+        rows = np.rint(v)  # non-decreasing for every caller: the pixel grid and the edge samples
         for face in self._faces:
             corners = face.corners()
             edges = np.concatenate(
@@ -538,7 +525,11 @@ class CameraRenderer:
             box = self._pixel_bbox(edges, pad=2)
             if box is None:
                 continue
-            sel = np.nonzero((v >= box[0] - 1) & (v < box[1]) & (u >= box[2] - 1) & (u < box[3]) & valid)[0]
+            i0, i1 = np.searchsorted(rows, [box[0] - 1, box[1]], side="left")
+            plane_m = abs(float(face.normal @ (self.eye - face.p0)))
+            uu = u[i0:i1]
+            keep = (uu >= box[2] - 1) & (uu < box[3]) & valid[i0:i1] & (t_best[i0:i1] > plane_m)
+            sel = i0 + np.flatnonzero(keep)
             if len(sel) == 0:
                 continue
             proj = d[sel] @ np.stack([face.normal, face.e1, face.e2], axis=1)
@@ -575,11 +566,13 @@ class CameraRenderer:
         centre = self._cast(uu.ravel(), vv.ravel())
         self.depth_m = centre["t"].reshape(h, w).astype(np.float32)
         self.floor_mask = centre["floor"].reshape(h, w)
-        self.rays = centre["d"].reshape(h, w, 3).astype(np.float32)
+        rays = centre["d"].reshape(h, w, 3).astype(np.float32)
+        self._rx, self._ry, self._rz = (np.ascontiguousarray(rays[..., k]) for k in range(3))
         self.valid_mask = centre["valid"].reshape(h, w)
         t_floor = np.where(centre["floor"], centre["t"], 0.0)[:, None]
         xyz = np.where(centre["floor"][:, None], self.eye + centre["d"] * t_floor, np.nan)
-        self.floor_xyz = xyz.reshape(h, w, 3).astype(np.float32)
+        xyz = xyz.reshape(h, w, 3).astype(np.float32)
+        self._fx, self._fy, self._fz = (np.ascontiguousarray(xyz[..., k]) for k in range(3))
         lit = centre["lit"].reshape(h, w, 3)
         dark = centre["dark"].reshape(h, w, 3)
         if ss > 1:
@@ -629,8 +622,8 @@ class CameraRenderer:
         m = body.model
         z0 = float(self.world.floor_height_m(np.array(body.x_m), np.array(body.y_m)))
         centre = np.array([body.x_m, body.y_m, z0])
-        lo = np.array([-m.length_rear_m, -m.width_m / 2, 0.0])
-        hi = np.array([m.length_front_m, m.width_m / 2, m.height_m])
+        lo = np.array([-m.length_rear_m, -m.width_m / 2, 0.0], np.float32)
+        hi = np.array([m.length_front_m, m.width_m / 2, m.height_m], np.float32)
         return centre, lo, hi
 
     def _person_shape(self, k: int, xy: tuple[float, float]) -> tuple[float, float, np.ndarray, float]:
@@ -641,107 +634,121 @@ class CameraRenderer:
         head = np.array([xy[0], xy[1], z0 + person.height_m - rh])
         return z0, z0 + person.height_m - 2 * rh, head, rh
 
+    def _crop_rays(self, box):
+        v0, v1, u0, u1 = box
+        return self._rx[v0:v1, u0:u1], self._ry[v0:v1, u0:u1], self._rz[v0:v1, u0:u1]
+
+    def _robot_colours(self, body: RobotBody) -> np.ndarray:
+        """Colours (7, 3) of the box faces -x +x -y +y -z +z (top plate) and the top's dark front third."""
+        c, s = math.cos(body.theta_rad), math.sin(body.theta_rad)
+        normals = np.array([[-c, -s, 0], [c, s, 0], [s, -c, 0], [-s, c, 0], [0, 0, -1], [0, 0, 1], [0, 0, 1]])
+        base = np.asarray(body.color_bgr, float)
+        cols = np.tile(base, (7, 1))
+        cols[5] = 0.55 * base + 0.45 * 255  # a light top plate ...
+        cols[6] = 40.0  # ... whose dark front third shows the heading
+        return np.clip(np.rint(cols * self._shade(normals)[:, None]), 0, 255).astype(np.uint8)
+
     def _draw_robot(self, body: RobotBody, label: int, frame: _Frame) -> None:
         centre, lo, hi = self._robot_box(body)
         box = self._pixel_bbox(_edge_samples(_box_corners(centre, body.theta_rad, lo, hi)))
         if box is None:
             return
-        v0, v1, u0, u1 = box
-        d = self.rays[v0:v1, u0:u1]
-        t, axis, entry = _ray_box(self.eye, d, centre, body.theta_rad, lo, hi)
-        vis = t < frame.depth[v0:v1, u0:u1]
-        if not vis.any():
+        o, d = bodies.box_frame(*self._eye_xyz, *self._crop_rays(box), centre, body.theta_rad)
+        t_near, t_far, near_x, near_y = bodies.slab(o, d, lo, hi)
+        vis = (t_far >= t_near) & (t_near > bodies.EPS_M) & (t_near < frame.depth_crop(box))
+        idx = np.flatnonzero(vis)
+        if len(idx) == 0:
             return
-        axis, entry = axis[vis], entry[vis]  # entry: local coordinates of the hit point
-        normal_local = np.zeros((len(axis), 3))
-        for k in range(3):
-            on = axis == k
-            normal_local[on, k] = np.where(entry[on, k] > (lo[k] + hi[k]) / 2, 1.0, -1.0)
-        c, s = math.cos(body.theta_rad), math.sin(body.theta_rad)
-        normal = normal_local @ np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]])
-        base = np.asarray(body.color_bgr, float)
-        col = np.broadcast_to(base, normal.shape).copy()
-        top = axis == 2
-        col[top] = 0.55 * base + 0.45 * 255  # a light top plate
-        col[top & (entry[:, 0] > hi[0] - 0.35 * (hi[0] - lo[0]))] = (
-            40  # its dark front third shows the heading
-        )
-        col *= self._shade(normal)[:, None]
-        frame.paint(box, vis, t[vis], col, label)
+        t = t_near.ravel()[idx]
+        axis = np.full(len(idx), 2, np.intp)
+        axis[near_y.ravel()[idx] == t] = 1
+        axis[near_x.ravel()[idx] == t] = 0
+        d_axis = np.choose(axis, [d[0].ravel()[idx], d[1].ravel()[idx], d[2].ravel()[idx]])
+        face = 2 * axis + (d_axis < 0)  # entering against an axis = through its + face
+        x_entry = o[0] + t * d[0].ravel()[idx]
+        face[(face == 5) & (x_entry > hi[0] - 0.35 * (hi[0] - lo[0]))] = 6
+        frame.paint(box, idx, t, self._robot_colours(body)[face], label)
 
     def _draw_person(self, k: int, xy: tuple[float, float], frame: _Frame) -> None:
         person = self.world.people[k]
+        x, y = float(xy[0]), float(xy[1])
         z0, z_shoulder, head, rh = self._person_shape(k, xy)
         r = person.radius_m
         lo, hi = np.array([-r, -r, 0]), np.array([r, r, person.height_m])
-        box = self._pixel_bbox(_edge_samples(_box_corners(np.array([xy[0], xy[1], z0]), 0.0, lo, hi)))
+        box = self._pixel_bbox(_edge_samples(_box_corners(np.array([x, y, z0]), 0.0, lo, hi)))
         if box is None:
             return
-        v0, v1, u0, u1 = box
-        d = self.rays[v0:v1, u0:u1]
-        t_body, on_side = _ray_cylinder(self.eye, d, xy[0], xy[1], z0, z_shoulder, r)
-        t_head = _ray_sphere(self.eye, d, head, rh)
-        t = np.minimum(t_body, t_head)
-        vis = t < frame.depth[v0:v1, u0:u1]
-        if not vis.any():
+        dx, dy, dz = self._crop_rays(box)
+        t_side, t_cap = bodies.cylinder(*self._eye_xyz, dx, dy, dz, x, y, z0, z_shoulder, r)
+        t_head = bodies.sphere(*self._eye_xyz, dx, dy, dz, head, rh)
+        t_all = np.fmin(np.fmin(t_side, t_cap), t_head)
+        idx = np.flatnonzero(t_all < frame.depth_crop(box))
+        if len(idx) == 0:
             return
-        tv, dv = t[vis], d[vis]
-        is_head = t_head[vis] < t_body[vis]
-        side = on_side[vis] & ~is_head
-        p = self.eye + tv[:, None] * dv
-        normal = np.zeros(p.shape)
-        normal[:, 2] = 1.0
-        normal[side, :2] = (p[side, :2] - np.asarray(xy)) / r
-        normal[side, 2] = 0.0
-        normal[is_head] = (p[is_head] - head) / rh
-        col = np.broadcast_to(np.asarray(person.color_bgr, float), p.shape).copy()
-        col[(p[:, 2] < z0 + 0.47 * person.height_m) & ~is_head] = (70, 50, 40)  # trousers
-        col[is_head] = (110, 140, 190)
-        col *= self._shade(normal)[:, None]
-        frame.paint(box, vis, tv, col, 100 + k)
+        t = t_all.ravel()[idx]
+        ex, ey, ez = self._eye_xyz
+        px = ex + t * dx.ravel()[idx]
+        py = ey + t * dy.ravel()[idx]
+        pz = ez + t * dz.ravel()[idx]
+        on_head = t_head.ravel()[idx] == t
+        on_side = (t_side.ravel()[idx] == t) & ~on_head
+        lx, ly, lz = (float(c) for c in self.light)
+        # Lambert term -n·l: shoulders face up, the side's normal is radial, the head's spherical.
+        lambert = np.full(len(idx), -lz, np.float32)
+        lambert[on_side] = -(lx * (px[on_side] - x) + ly * (py[on_side] - y)) / r
+        hx, hy, hz = (float(c) for c in head)
+        lambert[on_head] = -(lx * (px[on_head] - hx) + ly * (py[on_head] - hy) + lz * (pz[on_head] - hz)) / rh
+        shade = SHADE_MIN + (1 - SHADE_MIN) * np.clip(lambert, 0.0, 1.0)
+        region = np.zeros(len(idx), np.intp)  # shirt, trousers, head
+        region[on_side & (pz < z0 + 0.47 * person.height_m)] = 1
+        region[on_head] = 2
+        palette = np.array([person.color_bgr, (70, 50, 40), (110, 140, 190)], np.float32)
+        col = palette[region] * shade[:, None]
+        frame.paint(box, idx, t, np.clip(col + 0.5, 0, 255).astype(np.uint8), 100 + k)
 
-    def _shadow_candidates(self, pts_world: np.ndarray, z_floor: float, frame: _Frame):
-        """Pixel box and floor points (not covered by a body) that the shadow of an object may darken."""
+    def _shadow_region(self, pts_world: np.ndarray, z_floor: float):
+        """Pixel box of the floor an object bounded by `pts_world` may shadow, and its floor points."""
         ground = pts_world.copy()
         ground[:, :2] += (pts_world[:, 2:3] - z_floor) * self.shadow_shift
         ground[:, 2] = z_floor
-        box = self._pixel_bbox(np.vstack([ground, pts_world]), pad=3)
+        box = self._pixel_bbox(ground, pad=3)
         if box is None:
             return None
         v0, v1, u0, u1 = box
-        cand = self.floor_mask[v0:v1, u0:u1] & (frame.labels[v0:v1, u0:u1] == 0)
-        if not cand.any():
-            return None
-        return box, cand, self.floor_xyz[v0:v1, u0:u1][cand].astype(np.float64)
+        return box, (self._fx[v0:v1, u0:u1], self._fy[v0:v1, u0:u1], self._fz[v0:v1, u0:u1])
 
     def _cast_shadows(self, robots: Sequence[RobotBody], people, frame: _Frame) -> None:
-        """Darken the floor where a robot or person blocks the light (exact shadow rays from floor points)."""
-        towards_light = -self.light
+        """Darken the floor where a robot or person blocks the light (exact shadow rays from floor points).
+
+        Floor points are NaN off the floor, so those pixels never test as shadowed."""
+        to_light = tuple(float(-c) for c in self.light)
         for body in robots:
             centre, lo, hi = self._robot_box(body)
-            found = self._shadow_candidates(
-                _edge_samples(_box_corners(centre, body.theta_rad, lo, hi)), centre[2], frame
+            found = self._shadow_region(
+                _edge_samples(_box_corners(centre, body.theta_rad, lo, hi)), centre[2]
             )
             if found is not None:
-                box, cand, origins = found
-                t, _, _ = _ray_box(origins, towards_light, centre, body.theta_rad, lo, hi)
-                frame.shade(box, cand, np.isfinite(t))
+                box, floor = found
+                o, d = bodies.box_frame(*floor, *to_light, centre, body.theta_rad)
+                t_near, t_far, _, _ = bodies.slab(o, d, lo, hi)
+                frame.shade(box, (t_far >= t_near) & (t_far > 1e-4))
         for name, xy in people.items():
             k = self._person_index.get(name)
             if xy is None or k is None:
                 continue
             person = self.world.people[k]
+            x, y = float(xy[0]), float(xy[1])
             z0, z_shoulder, head, rh = self._person_shape(k, xy)
             r = person.radius_m
             corners = _box_corners(
-                np.array([xy[0], xy[1], z0]), 0.0, np.array([-r, -r, 0]), np.array([r, r, person.height_m])
+                np.array([x, y, z0]), 0.0, np.array([-r, -r, 0]), np.array([r, r, person.height_m])
             )
-            found = self._shadow_candidates(_edge_samples(corners), z0, frame)
+            found = self._shadow_region(_edge_samples(corners), z0)
             if found is not None:
-                box, cand, origins = found
-                t_body, _ = _ray_cylinder(origins, towards_light, xy[0], xy[1], z0, z_shoulder, r)
-                t_head = _ray_sphere(origins, towards_light, head, rh)
-                frame.shade(box, cand, np.isfinite(t_body) | np.isfinite(t_head))
+                box, floor = found
+                t_side, t_cap = bodies.cylinder(*floor, *to_light, x, y, z0, z_shoulder, r)
+                t_head = bodies.sphere(*floor, *to_light, head, rh)
+                frame.shade(box, np.isfinite(np.fmin(np.fmin(t_side, t_cap), t_head)))
 
     def render(
         self,
@@ -757,14 +764,23 @@ class CameraRenderer:
         (drift and sinusoidal flicker, being functions of t, stay). Noisy frames are a pure function of the
         arguments too (the randomness is seeded from the world, the camera, `seed` and t_s).
         """
+        if not math.isfinite(t_s):
+            raise ValueError(f"camera {self.spec.id}: render time must be finite, got {t_s!r}")
         frame = _Frame(self)
         robots = list(robots)[:99]
+        robots = [b if np.isfinite([b.x_m, b.y_m, b.theta_rad]).all() else None for b in robots]
+        people = {
+            n: xy
+            for n, xy in people.items()
+            if xy is not None and np.isfinite(xy).all() and n in self._person_index
+        }
         for i, body in enumerate(robots):
-            self._draw_robot(body, i + 1, frame)
+            if body is not None:
+                self._draw_robot(body, i + 1, frame)
+        robots = [b for b in robots if b is not None]
         for name, xy in people.items():
-            k = self._person_index.get(name)
-            if xy is not None and k is not None and k < 156:
-                self._draw_person(k, xy, frame)
+            if self._person_index[name] < 156:
+                self._draw_person(self._person_index[name], xy, frame)
         if self.shadow_shift is not None and self.world.lighting.shadow_strength > 0:
             self._cast_shadows(robots, people, frame)
         img = frame.img
@@ -798,40 +814,49 @@ class _Frame:
         self.shadow = np.zeros(cam.depth_m.shape, bool)
         self._dark = cam._static_dark
 
-    def paint(self, box, vis: np.ndarray, t: np.ndarray, col: np.ndarray, label: int) -> None:
-        """Write the visible pixels `vis` of a box: colours (M, 3), distances (M,), a label."""
+    def depth_crop(self, box) -> np.ndarray:
+        """The z-buffer (m along the ray) inside a pixel box."""
         v0, v1, u0, u1 = box
-        self.img[v0:v1, u0:u1][vis] = np.clip(np.rint(col), 0, 255).astype(np.uint8)
-        self.depth[v0:v1, u0:u1][vis] = t
-        self.labels[v0:v1, u0:u1][vis] = label
+        return self.depth[v0:v1, u0:u1]
 
-    def shade(self, box, cand: np.ndarray, shadowed: np.ndarray) -> None:
-        """Put the candidates `cand` of a box that are `shadowed` into shadow (once, however many casters)."""
+    def paint(self, box, idx: np.ndarray, t: np.ndarray, col: np.ndarray, label: int) -> None:
+        """Write pixels of a box (flat indices `idx` into it): colours (M, 3) uint8, distances, a label."""
+        v0, _, u0, u1 = box
+        flat = (idx // (u1 - u0) + v0) * self.img.shape[1] + (idx % (u1 - u0) + u0)
+        self.img.reshape(-1, 3)[flat] = col
+        self.depth.reshape(-1)[flat] = t
+        self.labels.reshape(-1)[flat] = label
+
+    def shade(self, box, shadowed: np.ndarray) -> None:
+        """Put the `shadowed` floor pixels of a box in shadow, except where a body is drawn (no stacking)."""
         v0, v1, u0, u1 = box
-        mask = np.zeros(cand.shape, bool)
-        mask[cand] = shadowed
+        mask = shadowed & (self.labels[v0:v1, u0:u1] == 0)
         self.shadow[v0:v1, u0:u1] |= mask
         np.copyto(self.img[v0:v1, u0:u1], self._dark[v0:v1, u0:u1], where=mask[..., None])
+
+
+_CORNER_BITS = np.array([[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)], dtype=np.float64)
 
 
 def _box_corners(centre: np.ndarray, yaw: float, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """The 8 corners (world) of a yawed box [lo, hi] (local frame) at `centre`."""
     c, s = math.cos(yaw), math.sin(yaw)
-    out = []
-    for x in (lo[0], hi[0]):
-        for y in (lo[1], hi[1]):
-            for z in (lo[2], hi[2]):
-                out.append(centre + np.array([c * x - s * y, s * x + c * y, z]))
-    return np.array(out)
+    local = np.asarray(lo, np.float64) + _CORNER_BITS * (
+        np.asarray(hi, np.float64) - np.asarray(lo, np.float64)
+    )
+    rot = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+    return np.asarray(centre, np.float64) + local @ rot
 
 
 _BOX_EDGES = [(0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7), (0, 4), (1, 5), (2, 6), (3, 7)]
 
 
 def _edge_samples(corners: np.ndarray, n: int = 5) -> np.ndarray:
-    """Points along the 12 edges of a box (so a bounding box survives lens distortion)."""
-    f = np.linspace(0.0, 1.0, n)[:, None]
-    return np.concatenate([corners[a] + f * (corners[b] - corners[a]) for a, b in _BOX_EDGES])
+    """Points along the 12 edges of a box given by `_box_corners` (so a bounding box survives distortion)."""
+    f = np.linspace(0.0, 1.0, n)[None, :, None]
+    a = corners[[e[0] for e in _BOX_EDGES]][:, None, :]
+    b = corners[[e[1] for e in _BOX_EDGES]][:, None, :]
+    return (a + f * (b - a)).reshape(-1, 3)
 
 
 # ---------------------------------------------------------------------------------------------------------

@@ -243,3 +243,44 @@ def test_render_is_fast_enough_for_four_cameras_on_one_core(cam) -> None:
         cam.render(i / 15, [p3dx_at(3.0 + 0.01 * i, 1.6)], {"walker": (4.0, 2.8)})
         times.append(time.perf_counter() - a)
     assert np.median(times) < 0.030
+
+
+def test_bodies_anywhere_render_without_error_and_only_label_what_is_drawn(world: World, cam) -> None:
+    """Under the camera, behind it, half out of the image, outside the room, or with a NaN pose."""
+    eye = world.cameras[0].position_m
+    places = [
+        (eye[0], eye[1]),
+        (eye[0] + 0.3, eye[1] + 0.2),
+        (-2.0, -2.0),
+        (5.9, 0.1),
+        (0.3, 4.9),
+        (30.0, 30.0),
+    ]
+    for x, y in places:
+        frame = cam.render(0.0, [p3dx_at(x, y)], {"walker": (x + 0.4, y)}, noise=False)
+        empty = cam.render(0.0, [], {}, noise=False)
+        changed = (frame.image_bgr != empty.image_bgr).any(axis=2)
+        assert not (changed & (frame.labels == 0) & ~frame.shadow_mask).any()
+    frame = cam.render(
+        0.0,
+        [p3dx_at(float("nan"), 1.0), p3dx_at(3.0, 1.6)],
+        {"walker": (float("inf"), 0.0), "nobody": (1.0, 1.0)},
+    )
+    assert (
+        (frame.labels == 2).sum() > 0 and (frame.labels == 1).sum() == 0 and (frame.labels >= 100).sum() == 0
+    )
+    with pytest.raises(ValueError):
+        cam.render(float("nan"), [], {})
+
+
+def test_a_second_renderer_of_the_same_camera_reuses_the_static_scene(world: World, cam) -> None:
+    a = time.perf_counter()
+    again = CameraRenderer(world, world.cameras[0], seed=1)
+    assert time.perf_counter() - a < 0.5
+    assert np.array_equal(again.static_bgr, cam.static_bgr)
+    assert np.array_equal(
+        again.render(3.0, [p3dx_at(3.0, 1.6)], {}).image_bgr,
+        cam.render(3.0, [p3dx_at(3.0, 1.6)], {}).image_bgr,
+    )
+    other_seed = CameraRenderer(world, world.cameras[0], seed=2)
+    assert not np.array_equal(other_seed.render(3.0, [], {}).image_bgr, cam.render(3.0, [], {}).image_bgr)

@@ -1,0 +1,74 @@
+"""Ray intersections of the moving bodies a camera draws: a robot (yawed box), a person (cylinder + head).
+
+Each function takes ray origins and directions as separate x, y, z components, any mix of scalars and
+same-shape arrays: per frame the origin is the camera and the directions are a crop of its per-pixel rays;
+for shadows the origins are the floor points those pixels see and the direction is towards the light.
+Misses come back as +inf (or NaN, which compares false), so no masks are needed until the depth test.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+EPS_M = 1e-6
+
+
+def _inv(d):
+    with np.errstate(divide="ignore"):
+        return np.reciprocal(np.asarray(d, dtype=np.float32))
+
+
+def box_frame(ox, oy, oz, dx, dy, dz, centre: np.ndarray, yaw_rad: float):
+    """Origins and directions in the frame of a box at `centre` (its base) turned by `yaw_rad`."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    rx, ry, rz = ox - centre[0], oy - centre[1], oz - centre[2]
+    return (c * rx + s * ry, -s * rx + c * ry, rz), (c * dx + s * dy, -s * dx + c * dy, dz)
+
+
+def slab(o, d, lo: np.ndarray, hi: np.ndarray):
+    """Slab test of rays (box frame) against the axis-aligned box [lo, hi].
+
+    Returns (t_near, t_far, t_near_x, t_near_y): a ray hits iff t_far >= t_near > 0 (NaN never hits);
+    the entry face is on the axis whose t_near equals the overall one.
+    """
+    near, far = [], []
+    with np.errstate(invalid="ignore"):
+        for k in range(3):
+            inv = _inv(d[k])
+            a = (lo[k] - o[k]) * inv
+            b = (hi[k] - o[k]) * inv
+            near.append(np.fmin(a, b))
+            far.append(np.fmax(a, b))
+    t_near = np.fmax(np.fmax(near[0], near[1]), near[2])
+    t_far = np.fmin(np.fmin(far[0], far[1]), far[2])
+    return t_near, t_far, near[0], near[1]
+
+
+def cylinder(ox, oy, oz, dx, dy, dz, cx: float, cy: float, z0: float, z1: float, r: float):
+    """Distances to the side and to the top cap of an upright cylinder (inf where missed)."""
+    px, py = ox - cx, oy - cy
+    a = dx * dx + dy * dy
+    b = px * dx + py * dy
+    c = px * px + py * py - r * r
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t_side = (-b - np.sqrt(b * b - a * c)) / a
+        z = oz + t_side * dz
+        side_ok = (z >= z0) & (z <= z1) & (t_side > EPS_M)
+        t_cap = (z1 - oz) * _inv(dz)
+        qx, qy = px + t_cap * dx, py + t_cap * dy
+        cap_ok = (qx * qx + qy * qy <= r * r) & (t_cap > EPS_M)
+    t_side = np.where(side_ok, t_side, np.float32(np.inf))
+    t_cap = np.where(cap_ok, t_cap, np.float32(np.inf))
+    return t_side, t_cap
+
+
+def sphere(ox, oy, oz, dx, dy, dz, centre: np.ndarray, r: float):
+    """Distance to a sphere along unit rays (inf where missed)."""
+    px, py, pz = ox - centre[0], oy - centre[1], oz - centre[2]
+    b = px * dx + py * dy + pz * dz
+    c = px * px + py * py + pz * pz - r * r
+    with np.errstate(invalid="ignore"):
+        t = -b - np.sqrt(b * b - c)
+    return np.where(t > EPS_M, t, np.float32(np.inf))
