@@ -141,6 +141,11 @@ class SimRobot:
         return self.left_stall or self.right_stall
 
     @property
+    def link_active(self) -> bool:
+        """Whether an ARCOS client has a session open on this robot."""
+        return self.open_links > 0
+
+    @property
     def watchdog_s(self) -> float:
         """Seconds without a command after which a linked robot stops (0 = never)."""
         return self.spec.watchdog_ms / 1000.0
