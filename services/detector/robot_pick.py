@@ -29,7 +29,11 @@ class PickParams:
     """robot translation speed at which it counts as half moving"""
     moving_pxps: float = 8.0
     """blob contact-point image speed at which it counts as half moving"""
-    evidence_tau_s: float = 4.0
+    evidence_tau_s: float = 6.0
+    prior: float = 0.3
+    """a new track's motion evidence before anything is seen: probably not the robot"""
+    keep_bonus: float = 0.05
+    """added to the score of the track picked for this robot in the previous frame (hysteresis)"""
     corr_window_s: float = 4.0
     min_evidence_s: float = 1.5
     """confidence ramps up over this much observed time"""
@@ -77,6 +81,7 @@ class RobotPicker:
             r: deque(maxlen=400) for r in self.robot_ids
         }
         self._ev: dict[tuple[str, int], _Evidence] = {}
+        self._last_pick: dict[str, int] = {}
 
     def on_odometry(self, robot_id: str, stamp_ns: int, v_mps: float, omega_radps: float) -> None:
         """Record one odometry sample of a configured robot (others are ignored)."""
@@ -146,7 +151,7 @@ class RobotPicker:
         for rid in self.robot_ids:
             pred = predictions.get(rid)
             for tr in tracks:
-                ev = self._ev.setdefault((rid, tr.track_id), _Evidence())
+                ev = self._ev.setdefault((rid, tr.track_id), _Evidence(value=self.p.prior))
                 self._update_evidence(ev, tr, rid, stamp_ns)
                 s = ev.value
                 if pred is not None:
@@ -154,6 +159,8 @@ class RobotPicker:
                     var = sigma**2 + self.p.pred_sigma_floor_px**2
                     d2 = (tr.blob.contact[0] - pu) ** 2 + (tr.blob.contact[1] - pv) ** 2
                     s = (1 - self.p.pred_weight) * s + self.p.pred_weight * float(np.exp(-0.5 * d2 / var))
+                if self._last_pick.get(rid) == tr.track_id:
+                    s = min(1.0, s + self.p.keep_bonus)
                 scores[(rid, tr.track_id)] = s
         picks: list[Pick] = []
         taken: set[int] = set()
@@ -176,6 +183,7 @@ class RobotPicker:
             margin = min(1.0, (best - second) / self.p.margin_full)
             conf = float(np.clip(best * margin * seen, 0.0, 1.0))
             taken.add(tid)
+            self._last_pick[rid] = tid
             picks.append(Pick(rid, tid, best, conf, conf >= self.p.gate))
         per_track = {
             t.track_id: max((scores[(r, t.track_id)] for r in self.robot_ids), default=0.0) for t in tracks
