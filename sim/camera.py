@@ -280,6 +280,7 @@ class CameraRenderer:
         self._person_index = {p.name: k for k, p in enumerate(world.people)}
         # Nearest planes first: a face cannot be hit by rays already stopped closer than its plane.
         self._faces = sorted(_static_faces(world), key=lambda f: abs(float(f.normal @ (self.eye - f.p0))))
+        self._vignette = self._vignette_map()
         key = (
             world.model_dump_json(exclude={"people", "robots", "http_port"}),
             spec.model_dump_json(exclude={"noise_sigma", "jpeg_quality", "fps"}),
@@ -299,6 +300,15 @@ class CameraRenderer:
             _STATIC_CACHE.move_to_end(key)
             self.__dict__.update(cached)
         self._build_noise_bank()
+
+    def _vignette_map(self) -> np.ndarray:
+        """Relative brightness of each pixel: 1 at the principal point, 1 − vignetting at the corners."""
+        cx, cy = self.K[0, 2], self.K[1, 2]
+        corner2 = max(
+            (cx - x) ** 2 + (cy - y) ** 2 for x in (0, self.width - 1) for y in (0, self.height - 1)
+        )
+        u, v = np.meshgrid(np.arange(self.width, dtype=np.float32), np.arange(self.height, dtype=np.float32))
+        return (1.0 - self.spec.vignetting * ((u - cx) ** 2 + (v - cy) ** 2) / corner2).astype(np.float32)
 
     @property
     def rays(self) -> np.ndarray:
@@ -589,8 +599,8 @@ class CameraRenderer:
                 sup = self._cast(su, sv)
                 lit.reshape(-1, 3)[edge] = sup["lit"].reshape(len(edge), ss * ss, 3).mean(axis=1)
                 dark.reshape(-1, 3)[edge] = sup["dark"].reshape(len(edge), ss * ss, 3).mean(axis=1)
-        self.static_bgr = np.clip(np.rint(lit), 0, 255).astype(np.uint8)
-        self._static_dark = np.clip(np.rint(dark), 0, 255).astype(np.uint8)
+        self.static_bgr = np.clip(np.rint(lit * self._vignette[..., None]), 0, 255).astype(np.uint8)
+        self._static_dark = np.clip(np.rint(dark * self._vignette[..., None]), 0, 255).astype(np.uint8)
 
     def _build_noise_bank(self) -> None:
         sigma = self.spec.noise_sigma
@@ -704,7 +714,7 @@ class CameraRenderer:
         region[on_head] = 2
         palette = np.array([person.color_bgr, (70, 50, 40), (110, 140, 190)], np.float32)
         col = palette[region] * shade[:, None]
-        frame.paint(box, idx, t, np.clip(col + 0.5, 0, 255).astype(np.uint8), 100 + k)
+        frame.paint(box, idx, t, col, 100 + k)
 
     def _shadow_region(self, pts_world: np.ndarray, z_floor: float):
         """Pixel box of the floor an object bounded by `pts_world` may shadow, and its floor points."""
@@ -784,6 +794,9 @@ class CameraRenderer:
         if self.shadow_shift is not None and self.world.lighting.shadow_strength > 0:
             self._cast_shadows(robots, people, frame)
         img = frame.img
+        if self.spec.blur_sigma_px > 0:
+            k = 2 * math.ceil(2 * self.spec.blur_sigma_px) + 1
+            img = cv2.GaussianBlur(img, (k, k), self.spec.blur_sigma_px)
         rng = np.random.default_rng([*self._seed, int(round(t_s * 1e6)) % (1 << 62)]) if noise else None
         g = self.gain(t_s, rng)
         if abs(g - 1.0) > 1e-6:
@@ -813,6 +826,7 @@ class _Frame:
         self.labels = np.zeros(cam.depth_m.shape, np.uint8)
         self.shadow = np.zeros(cam.depth_m.shape, bool)
         self._dark = cam._static_dark
+        self._vignette = cam._vignette
 
     def depth_crop(self, box) -> np.ndarray:
         """The z-buffer (m along the ray) inside a pixel box."""
@@ -820,10 +834,10 @@ class _Frame:
         return self.depth[v0:v1, u0:u1]
 
     def paint(self, box, idx: np.ndarray, t: np.ndarray, col: np.ndarray, label: int) -> None:
-        """Write pixels of a box (flat indices `idx` into it): colours (M, 3) uint8, distances, a label."""
+        """Write pixels of a box (flat indices `idx` into it): colours (M, 3) 0-255, distances, a label."""
         v0, _, u0, u1 = box
         flat = (idx // (u1 - u0) + v0) * self.img.shape[1] + (idx % (u1 - u0) + u0)
-        self.img.reshape(-1, 3)[flat] = col
+        self.img.reshape(-1, 3)[flat] = (col * self._vignette.reshape(-1)[flat, None] + 0.5).astype(np.uint8)
         self.depth.reshape(-1)[flat] = t
         self.labels.reshape(-1)[flat] = label
 

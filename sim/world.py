@@ -157,6 +157,8 @@ class CameraSpec(_Strict):
     roll_rad: float = 0.0
     noise_sigma: float = Field(default=2.0, ge=0, description="sensor noise, grey levels")
     jpeg_quality: int = Field(default=85, ge=10, le=100)
+    blur_sigma_px: float = Field(default=0.5, ge=0, le=3, description="optical blur (Gaussian), pixels")
+    vignetting: float = Field(default=0.2, ge=0, lt=1, description="relative darkening at the image corners")
 
     def camera_matrix(self) -> np.ndarray:
         """The 3 × 3 intrinsic matrix K."""

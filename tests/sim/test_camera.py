@@ -29,7 +29,7 @@ CAMERA = {
 }
 
 
-def make_world(markers: bool = True, **lighting) -> World:
+def make_world(markers: bool = True, camera: dict | None = None, **lighting) -> World:
     """A 6 × 5 m room, one corner camera with strong barrel distortion, a table, a short wall, a bump."""
     return World.model_validate(
         {
@@ -48,7 +48,7 @@ def make_world(markers: bool = True, **lighting) -> World:
             "lighting": {"flicker_amplitude": 0.05, "drift_amplitude": 0.1, **lighting},
             "people": [{"name": "walker", "path": [(1.0, 4.2), (5.0, 2.2)]}],
             "robots": [{"id": "r1"}],
-            "cameras": [CAMERA],
+            "cameras": [{**CAMERA, **(camera or {})}],
         }
     )
 
@@ -73,6 +73,12 @@ def independent_projection(world: World, xy: np.ndarray) -> np.ndarray:
     pts = np.column_stack([xy, z])
     uv, _ = cv2.projectPoints(pts, cv2.Rodrigues(r)[0], t, spec.camera_matrix(), np.asarray(spec.distortion))
     return uv.reshape(-1, 2)
+
+
+def drawn_zone(frame) -> np.ndarray:
+    """Labelled or shadowed pixels, grown by the optical blur's kernel radius (1 px at 0.5 px sigma)."""
+    drawn = ((frame.labels > 0) | frame.shadow_mask).astype(np.uint8)
+    return cv2.dilate(drawn, np.ones((3, 3), np.uint8)) > 0
 
 
 def p3dx_at(x: float, y: float, theta: float = 0.3) -> RobotBody:
@@ -135,11 +141,22 @@ def test_labels_are_exactly_the_pixels_the_bodies_changed(world: World, cam) -> 
     assert (frame.labels == 100).sum() > 500
     assert set(np.unique(frame.labels)) == {0, 1, 100}
     assert not (frame.shadow_mask & (frame.labels > 0)).any()
-    # Everything drawn is labelled or shadow; every labelled pixel was drawn (the bodies' colours differ
-    # from the floor behind them nearly everywhere).
-    assert not (changed & (frame.labels == 0) & ~frame.shadow_mask).any()
+    # Everything drawn is labelled or shadow (up to the blur's reach); every labelled pixel was drawn (the
+    # bodies' colours differ from the floor behind them nearly everywhere).
+    assert not (changed & ~drawn_zone(frame)).any()
     assert (changed[frame.labels > 0]).mean() > 0.99
     assert empty.labels.max() == 0
+
+
+def test_without_optical_blur_labels_are_exactly_the_changed_pixels() -> None:
+    world = make_world(camera={"blur_sigma_px": 0.0}, light_direction=(-0.5, -0.4, -1.0))
+    sharp = CameraRenderer(world, world.cameras[0])
+    empty = sharp.render(2.0, [], {}, noise=False)
+    frame = sharp.render(2.0, [p3dx_at(3.0, 1.6)], {"walker": (4.2, 2.6)}, noise=False)
+    changed = (frame.image_bgr != empty.image_bgr).any(axis=2)
+    assert frame.shadow_mask.sum() > 100
+    assert not (changed & (frame.labels == 0) & ~frame.shadow_mask).any()
+    assert changed[frame.labels > 0].mean() > 0.99
 
 
 def test_robot_blob_centroid_sits_above_its_ground_contact(cam) -> None:
@@ -260,7 +277,7 @@ def test_bodies_anywhere_render_without_error_and_only_label_what_is_drawn(world
         frame = cam.render(0.0, [p3dx_at(x, y)], {"walker": (x + 0.4, y)}, noise=False)
         empty = cam.render(0.0, [], {}, noise=False)
         changed = (frame.image_bgr != empty.image_bgr).any(axis=2)
-        assert not (changed & (frame.labels == 0) & ~frame.shadow_mask).any()
+        assert not (changed & ~drawn_zone(frame)).any()
     frame = cam.render(
         0.0,
         [p3dx_at(float("nan"), 1.0), p3dx_at(3.0, 1.6)],
