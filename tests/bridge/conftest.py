@@ -51,7 +51,15 @@ class SimRobot:
         return port
 
     def start_tcp(self, port: int) -> None:
+        """Serve the robot on another (or the same, reopened) TCP port."""
+        self._stopped.append(self.tcp)
         self.tcp = ArcosTcpServer(self.sim, ROBOT, port=port).start()
+
+    def close(self) -> None:
+        self.runner.stop()
+        for server in {id(s): s for s in [*self._stopped, self.tcp]}.values():
+            server.stop()
+        self.pty.stop()
 
 
 @pytest.fixture
@@ -62,6 +70,4 @@ def sim_robot() -> Iterator[SimRobot]:
     pty = ArcosPtyServer(sim, ROBOT).start()
     robot = SimRobot(sim, runner, tcp, pty)
     yield robot
-    robot.runner.stop()
-    robot.tcp.stop()
-    robot.pty.stop()
+    robot.close()

@@ -116,7 +116,7 @@ def test_bridge_estop_latches_over_commands_until_cleared(
     # A clean stop: ENABLE 0 then CLOSE, so the robot's motors are off and its session is over.
     assert bridge.stop() == 0
     robot = sim_robot.sim.robot(ROBOT)
-    wait_for(lambda: not robot.link_active, 2.0, "the robot's session to close")
+    wait_for(lambda: robot.open_links == 0, 2.0, "the robot's session to close")
     assert not robot.motors_enabled
     assert sim_robot.tcp.counters.get("unknown_command", 0) == 0
 
@@ -194,3 +194,17 @@ def test_bridge_survives_a_noisy_line_and_never_publishes_a_malformed_reading(
         )
     finally:
         line.stop()
+
+
+def test_bridge_started_before_the_robot_faults_once_then_connects(
+    bus: Bus, start_service, sim_robot: SimRobot, free_port
+) -> None:
+    odom, _, events = _listen(bus)
+    port = free_port()
+    _start_bridge(start_service, f"socket://127.0.0.1:{port}")
+    wait_for(lambda: events.events(EventKind.ROBOT_FAULT), 5.0, "ROBOT_FAULT while nothing listens")
+    time.sleep(2.0)  # several retries meanwhile
+    assert len(events.events(EventKind.ROBOT_FAULT)) == 1 and odom.since(0) == []
+    sim_robot.start_tcp(port)
+    wait_for(lambda: events.events(EventKind.ROBOT_OK), 5.0, "ROBOT_OK once the robot is up")
+    wait_for(lambda: odom.since(0), 2.0, "odometry")
