@@ -13,15 +13,11 @@ import pytest
 from schemas.messages import CameraFrame
 from services.camera.core import FramePublisherCore, FrameSpec, decode_image
 from services.camera.grabber import CaptureOptions, Grabber
+from sim.mjpeg import MjpegServer
 
 DATA = Path(__file__).parents[2].parent / "shared" / "data"
 ROAD = DATA / "road-cam-640x360.avi"
 HIGHWAY = DATA / "highway-cam-320x240.avi"
-
-try:
-    from sim.mjpeg import MjpegServer
-except ImportError:  # the simulator's server is not there yet: use the test's own real HTTP server
-    from tests.camera.mjpeg_fallback import MjpegServer
 
 
 def _need(path: Path) -> None:
