@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import pytest
@@ -61,3 +62,26 @@ def test_link_reports_a_closed_tcp_connection(sim_robot: SimRobot) -> None:
         while time.monotonic() < deadline:
             link.read_packets(0.05)
     link.close(clean=False)
+
+
+def test_link_switches_serial_baud_with_hostbaud_when_config_allows(sim_robot: SimRobot) -> None:
+    """CONFIG autobaud = 2 -> HOSTBAUD 38400 and the port's own rate changes; the link keeps working.
+
+    The simulator's CONFIG says autobaud 0, so the test hands the link a CONFIG with autobaud 2; the
+    simulator takes HOSTBAUD as a known command it has no use for (a pty has no baud rate)."""
+    link = ArcosLink(sim_robot.pty.device_path, baud=9600, switch_baud=38400)
+    hs = link.open()
+    try:
+        assert hs.baud == 9600 and link.port.baudrate == 9600
+        before = sim_robot.pty.counters["unsupported_command"]
+        assert hs.config is not None
+        assert (
+            link._switch_baud(dataclasses.replace(hs.config, autobaud=0)) == 9600
+        )  # not allowed: no HOSTBAUD
+        assert sim_robot.pty.counters["unsupported_command"] == before
+        assert link._switch_baud(dataclasses.replace(hs.config, autobaud=2)) == 38400
+        assert link.port.baudrate == 38400
+        assert sim_robot.pty.counters["unsupported_command"] == before + 1  # the HOSTBAUD
+        assert len(_sips(link, 0.35)) >= 2
+    finally:
+        link.close()
