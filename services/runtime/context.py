@@ -33,6 +33,8 @@ MAX_QUEUED = 10_000
 #: At most this many log lines per (source, reason) every LOG_WINDOW_S; the rest are counted.
 LOG_BURST = 5
 LOG_WINDOW_S = 10.0
+#: The drop reason of samples replaced by a newer one before the worker reached them (`latest_only`).
+SUPERSEDED = "superseded by a newer sample"
 
 
 class ServiceContext:
@@ -128,7 +130,9 @@ class ServiceContext:
                 with slot_lock:
                     pending = key in slots
                     slots[key] = payload
-                if not pending:
+                if pending:
+                    self._count_superseded()
+                else:
                     self._enqueue(lambda: take_latest(key), key)
         else:
 
@@ -192,6 +196,13 @@ class ServiceContext:
             self.dropped += 1
             self.drop_reasons[short] += 1
         self._log_limited(source, short, f"dropped {source}: {reason}")
+
+    def _count_superseded(self) -> None:
+        # A newer sample replaced one the worker had not reached (latest_only): dropped by design, so counted
+        # but not logged.
+        with self._counter_lock:
+            self.dropped += 1
+            self.drop_reasons[SUPERSEDED] += 1
 
     def set_status(self, status: str, detail: str = "") -> None:
         """Set the status reported in health ("ok", "degraded" or "fault")."""
