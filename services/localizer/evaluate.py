@@ -54,18 +54,27 @@ class Episode:
 
 
 def wander_command(ranges: dict[int, float], rng: np.random.Generator, state: dict) -> tuple[float, float]:
-    """Reactive wander on the 8 front sonars: drive on, veer from the nearer side, turn away when blocked."""
+    """Reactive wander on the 8 front sonars: drive on, veer from the nearer side, turn away when blocked.
+
+    A blocked robot turns one way (away from the nearer side) until the way ahead is clear, then a little
+    more, so it does not dither in a corner.
+    """
     r = {i: ranges.get(i, 5.0) for i in range(8)}
     front = min(r[3], r[4], r[2] * 1.3, r[5] * 1.3)
     left, right = min(r[0], r[1], r[2]), min(r[5], r[6], r[7])
-    if state.get("turn_s", 0.0) > 0 or front < 0.55:
-        if state.get("turn_s", 0.0) <= 0:
-            state["turn_s"] = float(rng.uniform(0.8, 2.0))
+    if front < 0.6 or state.get("turn_s", 0.0) > 0:
+        if "turn_dir" not in state:
             state["turn_dir"] = 1.0 if left > right else -1.0
-        state["turn_s"] -= 0.1
-        return 0.0, 0.9 * state["turn_dir"]
-    state["bias"] = state.get("bias", 0.0) + float(rng.normal(0, 0.05))
-    state["bias"] = float(np.clip(state["bias"], -0.4, 0.4))
+        if front >= 0.9:
+            state["turn_s"] = (
+                state.get("turn_s", 0.0) - 0.1 if "turn_s" in state else float(rng.uniform(0.2, 1.0))
+            )
+            if state["turn_s"] <= 0:
+                state.pop("turn_dir", None)
+                state.pop("turn_s", None)
+        return 0.0, 0.9 * state.get("turn_dir", 1.0)
+    state.pop("turn_dir", None)
+    state["bias"] = float(np.clip(state.get("bias", 0.0) + rng.normal(0, 0.05), -0.4, 0.4))
     omega = 0.8 * (min(left, 2.0) - min(right, 2.0)) / 2.0 + state["bias"]
     return min(0.4, 0.25 + 0.1 * front), float(np.clip(omega, -0.8, 0.8))
 
@@ -155,7 +164,6 @@ def run_episode(
         snap_stalled = sim.robot(robot_id).stalled
         stuck_s = stuck_s + 0.1 if snap_stalled else 0.0
         if stuck_s > 0.5:
-            state["turn_s"] = 1.5
             sim.set_command(robot_id, -0.15, 0.8)
             continue
         sim.set_command(robot_id, *wander_command(sim.sonar(robot_id), rng, state))
@@ -231,7 +239,9 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--profile", default="default", help="paper or default")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a FilterConfig field")
+    ap.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="override a FilterConfig field"
+    )
     ap.add_argument("--kidnap-after", type=int, default=120, help="filter updates before the kidnap")
     ap.add_argument("--window", type=int, default=120, help="filter updates after the kidnap")
     ap.add_argument("--workers", type=int, default=2)
@@ -263,7 +273,8 @@ def main(argv: list[str]) -> int:
     }
     if args.episodes:
         result["episodes"] = [
-            {k: v for k, v in asdict(e).items() if k not in ("track_err_m", "heading_err_rad")} for e in episodes
+            {k: v for k, v in asdict(e).items() if k not in ("track_err_m", "heading_err_rad")}
+            for e in episodes
         ]
     if args.json:
         print(json.dumps(result))

@@ -33,7 +33,9 @@ class FreeSpace:
         self.x0_m, self.y0_m, self.res_m = xmin, ymin, res_m
         self.nx = int(math.ceil((xmax - xmin) / res_m)) + 1
         self.ny = int(math.ceil((ymax - ymin) / res_m)) + 1
-        gx, gy = np.meshgrid(xmin + res_m * np.arange(self.nx), ymin + res_m * np.arange(self.ny), indexing="ij")
+        gx, gy = np.meshgrid(
+            xmin + res_m * np.arange(self.nx), ymin + res_m * np.arange(self.ny), indexing="ij"
+        )
         centres = np.stack([gx.ravel(), gy.ravel()], axis=1)
         free = prior_map.is_free(centres)
         if clearance_m > 0:

@@ -28,19 +28,24 @@ from services.localizer.raycast import Caster, ExactCaster, TableCaster
 Pose2 = tuple[float, float, float]
 
 
-def make_caster(prior_map: PriorMap, max_range_m: float, config: FilterConfig, cache_dir: str | Path | None) -> Caster:
+def make_caster(
+    prior_map: PriorMap, robot: RobotModel, config: FilterConfig, cache_dir: str | Path | None
+) -> Caster:
     """The ray caster the configuration names (the table is loaded from / written to cache_dir)."""
     segments = prior_map.segments()
+    max_range_m = robot.sonar_max_range_m
+    cone_rad = robot.sonar_cone_rad if config.sonar_cone else 0.0
     if config.caster == "exact":
-        return ExactCaster(segments, max_range_m, config.cone_rad, config.cone_rays)
+        return ExactCaster(segments, max_range_m, cone_rad, config.cone_rays, config.max_incidence_rad)
     return TableCaster(
         segments,
         prior_map.bounds(),
         max_range_m,
         res_m=config.table_res_m,
         n_theta=config.table_n_theta,
-        cone_rad=config.cone_rad,
+        cone_rad=cone_rad,
         cache_dir=cache_dir,
+        max_incidence_rad=config.max_incidence_rad,
     )
 
 
@@ -98,7 +103,7 @@ class Localizer:
         self.config = config
         self.robot_id = robot_id
         self.max_range_m = robot.sonar_max_range_m
-        self.caster = caster or make_caster(prior_map, self.max_range_m, config, cache_dir)
+        self.caster = caster or make_caster(prior_map, robot, config, cache_dir)
         res = config.table_res_m if config.caster == "table" else 0.05
         self.free_space = FreeSpace(prior_map, res_m=res, clearance_m=config.free_clearance_m)
         self.filter = ParticleFilter(config, self.free_space, self.caster, np.random.default_rng(seed))
@@ -110,6 +115,7 @@ class Localizer:
         self.converged = False
         self.confidence = 0.0
         self.lost_updates = 0
+        self.held_updates = 0
         self.last_estimate: Estimate | None = None
         self.stats = UpdateStats()
 
@@ -155,11 +161,17 @@ class Localizer:
         self.stats.sonar_messages += 1
         if not self.odom_history:
             return None, [self._drop("sonar before any odometry")]
-        reading_pose = self._odom_at(msg.stamp_ns)
         max_range = min(msg.max_range_m, self.max_range_m)
-        for index, range_m in msg.ranges_m.items():
-            if index in self.mounts and range_m >= self.robot.sonar_min_range_m:
-                self.pending[index] = (min(range_m, max_range), reading_pose)
+        front = [(i, r) for i, r in msg.ranges_m.items() if i in self.mounts]
+        cycle_s = self.config.sonar_cycle_s
+        for j, (index, range_m) in enumerate(front):
+            if range_m < self.robot.sonar_min_range_m:
+                continue
+            # A SIP lists its readings in firing order, one per array every cycle; the last fired within
+            # one cycle before the stamp.
+            age_s = 0.0 if cycle_s is None else (len(front) - 1 - j + 0.5) * cycle_s
+            reading_pose = self._odom_at(msg.stamp_ns - int(age_s * 1e9))
+            self.pending[index] = (min(range_m, max_range), reading_pose)
         if len(self.pending) < self.config.min_beams_per_update:
             return None, []
         return self._update(msg.stamp_ns)
@@ -169,8 +181,10 @@ class Localizer:
         c = self.config
         now = self.odom_history[-1][1]
         delta = relative(self.filter_odom, now)
-        if self.stats.updates and math.hypot(delta[0], delta[1]) < c.gate_distance_m and abs(delta[2]) < (
-            c.gate_angle_rad or math.inf
+        if (
+            self.stats.updates
+            and math.hypot(delta[0], delta[1]) < c.gate_distance_m
+            and abs(delta[2]) < (c.gate_angle_rad or math.inf)
         ):
             self.stats.gated += 1
             self.pending.clear()
@@ -201,16 +215,17 @@ class Localizer:
         std_th = math.sqrt(max(0.0, est.covariance[2, 2]))
         tight = std_xy <= c.converge_max_std_xy_m and std_th <= c.converge_max_std_theta_rad
         notices: list[Notice | None] = []
-        if not self.converged and self.confidence >= c.converge_confidence and tight:
+        self.held_updates = self.held_updates + 1 if self.confidence >= c.converge_confidence and tight else 0
+        if not self.converged and self.held_updates >= c.converge_hold_updates:
             notices.append(self._set_converged(True, f"converged (confidence {self.confidence:.2f})"))
         elif self.converged and (self.confidence < c.lose_confidence or not tight):
             notices.append(self._set_converged(False, f"lost (confidence {self.confidence:.2f})"))
-        self.lost_updates = 0 if self.converged else self.lost_updates + 1
-        if c.relocalize_lost_updates and self.lost_updates >= c.relocalize_lost_updates and self.fit_ema < 0.5:
-            self.filter.initialize_uniform()
+        # A belief that explains the readings poorly for long is probably a wrong mode: re-spread part of it.
+        self.lost_updates = self.lost_updates + 1 if self.fit_ema < c.relocalize_fit else 0
+        if c.relocalize_lost_updates and self.lost_updates >= c.relocalize_lost_updates:
+            self.filter.scatter(c.relocalize_random_frac, 0.0, 0.0)
             self.stats.relocalizations += 1
             self.lost_updates = 0
-            self.fit_ema = 0.0
         return notices
 
     # ------------------------------------------------------------------------------------------ outputs

@@ -38,10 +38,17 @@ class FilterConfig(BaseModel):
     caster: Literal["table", "exact"] = "table"
     table_res_m: float = Field(default=0.05, gt=0)
     table_n_theta: int = Field(default=256, ge=8, description="a power of two is fastest")
-    cone_rad: float = Field(default=0.0, ge=0, description="0 = one ray per beam; else nearest wall in the cone")
-    cone_rays: int = Field(default=5, ge=1, description="rays fanned across the cone (exact caster)")
+    sonar_cone: bool = Field(default=False, description="range = nearest echo in the robot model's beam cone")
+    cone_rays: int = Field(default=7, ge=1, description="rays fanned across the cone (exact caster)")
+    max_incidence_rad: float | None = Field(
+        default=None,
+        gt=0,
+        description="walls met more obliquely reflect the ping away (specular); None = off",
+    )
     beam_model: Literal["kernel_sum", "mixture"] = "kernel_sum"
-    kernel_sigma_m: float = Field(default=0.15, gt=0, description="Gaussian kernel width (both models' hit term)")
+    kernel_sigma_m: float = Field(
+        default=0.15, gt=0, description="Gaussian kernel width (both models' hit term)"
+    )
     kernel_lut_step_m: float = Field(default=0.005, gt=0)
     z_hit: float = 0.75
     z_short: float = 0.1
@@ -65,23 +72,41 @@ class FilterConfig(BaseModel):
     # Motion.
     drift_noise_trans_per_m: float = Field(default=0.1, ge=0, description="σ of translation per m travelled")
     drift_noise_rot_per_rad: float = Field(default=0.1, ge=0, description="σ of rotation per rad turned")
-    drift_noise_rot_per_m: float = Field(default=0.05, ge=0, description="σ of rotation (rad) per m travelled")
+    drift_noise_rot_per_m: float = Field(
+        default=0.05, ge=0, description="σ of rotation (rad) per m travelled"
+    )
     diffuse_sigma_xy_m: float = Field(default=0.02, ge=0)
     diffuse_sigma_theta_rad: float = Field(default=0.02, ge=0)
     # Free space and the estimate.
     free_clearance_m: float = Field(default=0.0, ge=0, description="uniform samples keep this far from walls")
     estimate_radius_m: float = Field(default=0.5, gt=0)
     # Around the filter (localizer.py): when to update, convergence, kidnap handling.
-    min_beams_per_update: int = Field(default=8, ge=1, le=16, description="fresh front beams that make an update")
-    gate_distance_m: float = Field(default=0.0, ge=0, description="update only after this much travel (or ...)")
-    gate_angle_rad: float = Field(default=0.0, ge=0, description="... this much turning); 0 and 0 = every time")
+    min_beams_per_update: int = Field(
+        default=8, ge=1, le=16, description="fresh front beams that make an update"
+    )
+    sonar_cycle_s: float | None = Field(
+        default=None, gt=0, description="firing interval per array (ARCOS 40 ms): date readings within a SIP"
+    )
+    gate_distance_m: float = Field(
+        default=0.0, ge=0, description="update only after this much travel (or ...)"
+    )
+    gate_angle_rad: float = Field(
+        default=0.0, ge=0, description="... this much turning); 0 and 0 = every time"
+    )
     fit_tol_m: float = Field(default=0.3, gt=0, description="a beam agrees with the estimate within this")
     fit_ema_alpha: float = Field(default=0.3, gt=0, le=1)
     converge_confidence: float = Field(default=0.5, ge=0, le=1)
+    converge_hold_updates: int = Field(default=1, ge=1, description="updates the confidence must hold first")
     lose_confidence: float = Field(default=0.25, ge=0, le=1)
     converge_max_std_xy_m: float = Field(default=0.25, gt=0)
     converge_max_std_theta_rad: float = Field(default=0.25, gt=0)
-    relocalize_lost_updates: int = Field(default=0, ge=0, description="re-spread uniformly after this many lost")
+    relocalize_lost_updates: int = Field(
+        default=0, ge=0, description="re-spread after this many poor fits; 0 = off"
+    )
+    relocalize_fit: float = Field(
+        default=0.6, ge=0, le=1, description="a fit (beam agreement EMA) below is poor"
+    )
+    relocalize_random_frac: float = Field(default=0.5, ge=0, le=1, description="share re-spread uniformly")
     link_loss_s: float = Field(default=1.0, gt=0, description="odometry gap treated as link loss")
     reappear_random_frac: float = Field(default=0.5, ge=0, le=1, description="share re-spread after a loss")
     reappear_sigma_xy_m: float = Field(default=0.3, ge=0)
@@ -92,11 +117,19 @@ class FilterConfig(BaseModel):
 
 PROFILES: dict[str, dict[str, object]] = {
     "paper": {},
+    # Best measured (services/localizer/README.md has each switch's effect on the simulator).
     "default": {
+        "n_particles": 3000,
+        "sonar_cone": True,
+        "max_incidence_rad": 0.87,
+        "sonar_cycle_s": 0.04,
         "beam_model": "mixture",
+        "beam_exponent": 0.3,
         "resampler": "systematic",
         "recovery": "augmented",
+        "relocalize_lost_updates": 15,
         "free_clearance_m": 0.15,
+        "converge_hold_updates": 3,
     },
 }
 
@@ -140,7 +173,9 @@ class ParticleFilter:
         self.caster = caster
         self.rng = rng
         self.max_range_m = caster.max_range_m
-        self.kernel_lut = gaussian_kernel_lut(config.kernel_sigma_m, config.kernel_lut_step_m, 2 * self.max_range_m)
+        self.kernel_lut = gaussian_kernel_lut(
+            config.kernel_sigma_m, config.kernel_lut_step_m, 2 * self.max_range_m
+        )
         self.w_slow = 0.0
         self.w_fast = 0.0
         self.last_beam_likelihood = 0.0  # mean per-beam likelihood of the last update
@@ -157,7 +192,9 @@ class ParticleFilter:
         self.weights = np.full(self.n, 1.0 / self.n)
         self.w_slow = self.w_fast = 0.0
 
-    def initialize_at(self, x_m: float, y_m: float, theta_rad: float, sigma_xy_m: float, sigma_theta_rad: float):
+    def initialize_at(
+        self, x_m: float, y_m: float, theta_rad: float, sigma_xy_m: float, sigma_theta_rad: float
+    ):
         """Gaussian belief around a known pose."""
         n = self.config.n_particles
         self.particles = np.column_stack(
@@ -234,7 +271,7 @@ class ParticleFilter:
     def _kernel_sum(self, expected: np.ndarray, measured: np.ndarray) -> tuple[np.ndarray, float]:
         """Paper: Σ over beams of the kernel LUT at |measured − expected|."""
         idx = np.minimum(
-            (np.abs(measured - expected) * (1.0 / self.config.kernel_lut_step_m)).astype(np.intp),
+            (np.abs(measured - expected) * (1.0 / self.config.kernel_lut_step_m) + 0.5).astype(np.intp),
             len(self.kernel_lut) - 1,
         )
         score = self.kernel_lut[idx].sum(axis=1)
@@ -244,7 +281,8 @@ class ParticleFilter:
         """AMCL beam model: z_hit·N(z; ẑ, σ) + z_short·λe^(−λz) [z < ẑ] + z_max·[z = max] + z_rand/max, ∏ beams."""
         c = self.config
         idx = np.minimum(
-            (np.abs(measured - expected) * (1.0 / c.kernel_lut_step_m)).astype(np.intp), len(self.kernel_lut) - 1
+            (np.abs(measured - expected) * (1.0 / c.kernel_lut_step_m) + 0.5).astype(np.intp),
+            len(self.kernel_lut) - 1,
         )
         p = c.z_hit * self.kernel_lut[idx] / (c.kernel_sigma_m * math.sqrt(TWO_PI))
         short = measured < expected
@@ -286,7 +324,9 @@ class ParticleFilter:
             idx = np.searchsorted(np.cumsum(self.weights), positions * self.weights.sum())
         idx = np.minimum(idx, self.n - 1)
         kept = self.particles[idx]
-        self.particles = np.concatenate([kept, self.free_space.sample(self.rng, n_random)]) if n_random else kept
+        self.particles = (
+            np.concatenate([kept, self.free_space.sample(self.rng, n_random)]) if n_random else kept
+        )
         self.weights = np.full(n_out, 1.0 / n_out)
 
     def _n_random(self, n_out: int) -> int:
@@ -341,7 +381,9 @@ class ParticleFilter:
         self.particles[:, 2] = wrap(self.particles[:, 2])
 
     # -------------------------------------------------------------------------------------- one cycle
-    def step(self, odom_delta: tuple[float, float, float], mounts: np.ndarray, ranges_m: np.ndarray) -> Estimate:
+    def step(
+        self, odom_delta: tuple[float, float, float], mounts: np.ndarray, ranges_m: np.ndarray
+    ) -> Estimate:
         """One cycle of the method: drift, update, estimate, resample, diffuse."""
         self.drift(*odom_delta)
         self.update(mounts, ranges_m)

@@ -25,7 +25,7 @@ from typing import Protocol
 import numpy as np
 from scipy.ndimage import minimum_filter1d
 
-TABLE_FORMAT_VERSION = 1
+TABLE_FORMAT_VERSION = 2
 _MAX_PAIRS_PER_BATCH = 2_000_000  # rays x segments per matrix product, bounds memory (~100 MB of temporaries)
 
 
@@ -64,8 +64,13 @@ def cast_rays(
     heading_rad: np.ndarray,
     max_range_m: float,
     factors: np.ndarray | None = None,
+    max_incidence_rad: float | None = None,
+    no_echo_m: float | None = None,
 ) -> np.ndarray:
     """Exact distance from each ray origin along its heading to the nearest segment, clipped to max_range_m.
+
+    With `max_incidence_rad`, a ray whose nearest wall is met more obliquely than that reflects away
+    (specular) and reads `no_echo_m` (default max_range_m; pass inf to take a minimum over a cone later).
 
     Ray p + t·d (t > 0) meets segment a + u·e (0 ≤ u ≤ 1) at t = ((a − p) × e) / (d × e) and
     u = ((a − p) × d) / (d × e). Both numerators and the denominator are sums of a per-ray factor times a
@@ -87,7 +92,9 @@ def cast_rays(
         sl = slice(start, start + batch)
         th32 = th[sl].astype(np.float32)
         dx, dy = np.cos(th32).astype(np.float64), np.sin(th32).astype(np.float64)
-        rays = np.stack([np.ones_like(dx), px[sl], py[sl], dx, dy, px[sl] * dy - py[sl] * dx]).astype(np.float32)
+        rays = np.stack([np.ones_like(dx), px[sl], py[sl], dx, dy, px[sl] * dy - py[sl] * dx]).astype(
+            np.float32
+        )
         prod = factors @ rays  # (3·S, rays): t numerators, u numerators, denominators
         t, u, inv_den = prod[:n_seg], prod[n_seg : 2 * n_seg], prod[2 * n_seg :]
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -96,8 +103,16 @@ def cast_rays(
             np.multiply(u, inv_den, out=u)
             miss = (t <= 1e-6) | (u < 0.0) | (u > 1.0) | np.isnan(t)
         np.putmask(t, miss, max_range_m)
-        out[sl] = t.min(axis=0)
-    return np.minimum(out, max_range_m).reshape(shape)
+        if max_incidence_rad is None:
+            out[sl] = t.min(axis=0)
+            continue
+        nearest = t.argmin(axis=0)
+        rng_m = np.take_along_axis(t, nearest[None], axis=0)[0].astype(np.float64)
+        e = segments[nearest, 2:4] - segments[nearest, 0:2]
+        cos_inc = np.abs(dx * e[:, 1] - dy * e[:, 0]) / np.maximum(np.hypot(e[:, 0], e[:, 1]), 1e-12)
+        specular = (cos_inc < math.cos(max_incidence_rad)) & (rng_m < max_range_m)
+        out[sl] = np.where(specular, max_range_m if no_echo_m is None else no_echo_m, rng_m)
+    return np.where(np.isinf(out), out, np.minimum(out, max_range_m)).reshape(shape)
 
 
 def cone_offsets_rad(cone_rad: float, cone_rays: int) -> np.ndarray:
@@ -110,21 +125,33 @@ def cone_offsets_rad(cone_rad: float, cone_rays: int) -> np.ndarray:
 class ExactCaster:
     """Exact ray–segment casting against every map segment (optionally a fan of rays per beam)."""
 
-    def __init__(self, segments: np.ndarray, max_range_m: float, cone_rad: float = 0.0, cone_rays: int = 1):
+    def __init__(
+        self,
+        segments: np.ndarray,
+        max_range_m: float,
+        cone_rad: float = 0.0,
+        cone_rays: int = 1,
+        max_incidence_rad: float | None = None,
+    ):
         self.segments = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
         self.factors = segment_factors(self.segments)
         self.max_range_m = float(max_range_m)
         self.offsets_rad = cone_offsets_rad(cone_rad, cone_rays)
+        self.max_incidence_rad = max_incidence_rad
 
     def cast(self, x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray) -> np.ndarray:
-        """Ranges in metres, the nearest over the cone's rays."""
+        """Ranges in metres: the nearest echo over the cone's rays (max range if none returns)."""
         x_m, y_m, heading_rad = np.broadcast_arrays(x_m, y_m, heading_rad)
+        inc = self.max_incidence_rad
         if len(self.offsets_rad) == 1:
-            return cast_rays(self.segments, x_m, y_m, heading_rad, self.max_range_m, self.factors)
+            return cast_rays(self.segments, x_m, y_m, heading_rad, self.max_range_m, self.factors, inc)
         fan = heading_rad[..., None] + self.offsets_rad
         xs = np.broadcast_to(x_m[..., None], fan.shape)
         ys = np.broadcast_to(y_m[..., None], fan.shape)
-        return cast_rays(self.segments, xs, ys, fan, self.max_range_m, self.factors).min(axis=-1)
+        ranges = cast_rays(self.segments, xs, ys, fan, self.max_range_m, self.factors, inc, np.inf).min(
+            axis=-1
+        )
+        return np.minimum(ranges, self.max_range_m)
 
 
 @dataclass(frozen=True)
@@ -139,6 +166,7 @@ class TableSpec:
     n_theta: int
     max_range_m: float
     cone_rad: float
+    max_incidence_rad: float | None = None
 
     @classmethod
     def for_bounds(
@@ -148,12 +176,13 @@ class TableSpec:
         n_theta: int,
         max_range_m: float,
         cone_rad: float,
+        max_incidence_rad: float | None = None,
     ) -> TableSpec:
         """A grid covering (xmin, ymin, xmax, ymax) with cells of res_m."""
         xmin, ymin, xmax, ymax = bounds
         nx = int(math.ceil((xmax - xmin) / res_m)) + 1
         ny = int(math.ceil((ymax - ymin) / res_m)) + 1
-        return cls(xmin, ymin, res_m, nx, ny, n_theta, max_range_m, cone_rad)
+        return cls(xmin, ymin, res_m, nx, ny, n_theta, max_range_m, cone_rad, max_incidence_rad)
 
 
 def table_key(segments: np.ndarray, spec: TableSpec) -> str:
@@ -182,11 +211,13 @@ def build_table(segments: np.ndarray, spec: TableSpec) -> np.ndarray:
             np.repeat(cells_y[sl], spec.n_theta),
             np.tile(thetas, n),
             spec.max_range_m,
+            max_incidence_rad=spec.max_incidence_rad,
+            no_echo_m=np.inf,
         ).reshape(n, spec.n_theta)
         if spec.cone_rad > 0:
             half_bins = int(round(spec.cone_rad / 2 / (2 * math.pi / spec.n_theta)))
             ranges = minimum_filter1d(ranges, size=2 * half_bins + 1, axis=1, mode="wrap")
-        table[sl] = np.round(ranges * 1000.0).astype(np.uint16)
+        table[sl] = np.round(np.minimum(ranges, spec.max_range_m) * 1000.0).astype(np.uint16)
     return table.reshape(spec.nx, spec.ny, spec.n_theta)
 
 
@@ -224,8 +255,9 @@ class TableCaster:
         n_theta: int = 256,
         cone_rad: float = 0.0,
         cache_dir: str | Path | None = None,
+        max_incidence_rad: float | None = None,
     ):
-        self.spec = TableSpec.for_bounds(bounds, res_m, n_theta, max_range_m, cone_rad)
+        self.spec = TableSpec.for_bounds(bounds, res_m, n_theta, max_range_m, cone_rad, max_incidence_rad)
         self.max_range_m = float(max_range_m)
         self.table = load_or_build_table(np.asarray(segments, dtype=np.float64), self.spec, cache_dir)
         self._flat = self.table.reshape(-1)

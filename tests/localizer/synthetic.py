@@ -13,6 +13,7 @@ import numpy as np
 from schemas.messages import Odometry, Sonar
 from schemas.prior_map import PriorMap
 from schemas.robot_model import RobotModel
+from services.localizer.freespace import distance_to_segments
 from services.localizer.raycast import cast_rays
 
 ROOM = PriorMap(
@@ -35,7 +36,10 @@ class SyntheticRobot:
         self.segments = ROOM.segments()
 
     def step(self, v_mps: float, omega_radps: float, dt_s: float = 0.1) -> tuple[Odometry, Sonar]:
-        """Move, then report odometry (3 % scale error on turning) and noisy sonar ranges."""
+        """Move (not into walls), then report odometry (3 % scale error on turning) and noisy sonar ranges."""
+        ahead = self.true[:2] + v_mps * dt_s * np.array([math.cos(self.true[2]), math.sin(self.true[2])])
+        if distance_to_segments(ahead[None], self.segments)[0] < self.robot.radius_m:
+            v_mps = 0.0
         for pose, scale in ((self.true, 1.0), (self.odom, 1.03)):
             pose[2] += omega_radps * dt_s * scale
             pose[0] += v_mps * dt_s * math.cos(pose[2])
@@ -55,14 +59,17 @@ class SyntheticRobot:
     def sonar(self) -> Sonar:
         """All 8 front sonars from the true pose, σ = 2 cm noise."""
         x, y, th = self.true
-        ranges = {}
-        for s in self.robot.front_sonars():
-            sx = x + math.cos(th) * s.x_m - math.sin(th) * s.y_m
-            sy = y + math.sin(th) * s.x_m + math.cos(th) * s.y_m
-            r = float(cast_rays(self.segments, np.array([sx]), np.array([sy]), np.array([th + s.heading_rad]),
-                                self.robot.sonar_max_range_m)[0])
-            ranges[s.index] = max(0.0, r + float(self.rng.normal(0, 0.02)))
-        return Sonar(stamp_ns=self.stamp_ns, robot_id="r1", ranges_m=ranges, max_range_m=self.robot.sonar_max_range_m)
+        units = self.robot.front_sonars()
+        mx, my = np.array([u.x_m for u in units]), np.array([u.y_m for u in units])
+        sx = x + math.cos(th) * mx - math.sin(th) * my
+        sy = y + math.sin(th) * mx + math.cos(th) * my
+        heading = th + np.array([u.heading_rad for u in units])
+        r = cast_rays(self.segments, sx, sy, heading, self.robot.sonar_max_range_m)
+        r = np.clip(r + self.rng.normal(0, 0.02, len(units)), 0.0, self.robot.sonar_max_range_m)
+        ranges = {u.index: float(v) for u, v in zip(units, r, strict=True)}
+        return Sonar(
+            stamp_ns=self.stamp_ns, robot_id="r1", ranges_m=ranges, max_range_m=self.robot.sonar_max_range_m
+        )
 
     def wander_command(self, sonar: Sonar) -> tuple[float, float]:
         """Reactive wander: forward, turning away from the nearer side when something is close ahead."""
@@ -70,5 +77,5 @@ class SyntheticRobot:
         front = min(r[3], r[4])
         left, right = min(r[1], r[2]), min(r[5], r[6])
         if front < 0.7:
-            return 0.0, 0.8 if left > right else -0.8
+            return 0.0, 0.8
         return 0.4, 0.6 * (left - right) / max(left + right, 1e-6)

@@ -1,0 +1,92 @@
+"""The localizer service: `intercept service localizer --id r1 [--config FILE]`.
+
+Subscribes `robot/<id>/odom` and `robot/<id>/sonar`; publishes a PoseEstimate on `robot/<id>/pose` after
+every filter update and a downsampled ParticleCloud on `robot/<id>/particles` at ~2 Hz; raises
+LOCALIZATION_OK / LOCALIZATION_LOST events. All logic is in localizer.py (time from message stamps only).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from pydantic import Field
+
+from schemas.messages import Odometry, ParticleCloud, PoseEstimate, Sonar
+from schemas.prior_map import load_prior_map
+from schemas.robot_model import robot_model
+from services.localizer.localizer import Localizer, Notice
+from services.localizer.particle_filter import PROFILES, profile_config
+from services.runtime import ServiceContext, ServiceSettings
+
+SERVICE = "localizer"
+REPO = Path(__file__).resolve().parents[2]
+
+
+class Settings(ServiceSettings):
+    """Localizer settings; env overrides `INTERCEPT_LOCALIZER_<FIELD>`."""
+
+    map_file: str = Field(default=str(REPO / "sim/worlds/paper.map.yaml"), description="prior map (YAML)")
+    model: str = Field(
+        default="p3dx", description="robot parameter file: deploy/robots/<model>.yaml or a path"
+    )
+    robot_id: str | None = Field(default=None, description="defaults to the instance id")
+    profile: str = Field(default="default", description=f"one of {', '.join(PROFILES)}")
+    overrides: dict[str, Any] = Field(
+        default_factory=dict, description="FilterConfig fields on top of the profile"
+    )
+    table_cache_dir: str = Field(default="var/cache/localizer", description="where range tables are cached")
+    particles_period_s: float = Field(default=0.5, gt=0, description="particle cloud publishing period")
+    particles_max: int = Field(default=300, ge=1, le=5000)
+    seed: int = 0
+
+
+def start(ctx: ServiceContext, settings: Settings) -> None:
+    """Build the localizer on the prior map (loading or building the range table) and wire it to the bus."""
+    robot_id = settings.robot_id or ctx.instance_id
+    prior_map = load_prior_map(settings.map_file)
+    config = profile_config(settings.profile, **settings.overrides)
+    loc = Localizer(
+        prior_map, robot_model(settings.model), config, robot_id, seed=settings.seed,
+        cache_dir=settings.table_cache_dir,
+    )  # fmt: skip
+    pose_pub = ctx.publisher(ctx.keys.pose(robot_id), PoseEstimate)
+    cloud_pub = ctx.publisher(ctx.keys.particles(robot_id), ParticleCloud)
+    last_stamp: dict[str, int | None] = {"ns": None, "published": None}
+
+    def tell(notices: list[Notice], key: str) -> None:
+        for n in notices:
+            if n.drop_reason is not None:
+                ctx.count_drop(key, n.drop_reason)
+            elif n.kind is not None:
+                ctx.event(n.kind, f"{robot_id}: {n.text}", severity=n.severity, robot_id=robot_id)
+
+    def on_odom(msg: Odometry, key: str) -> None:
+        if msg.robot_id != robot_id:
+            ctx.count_drop(key, f"odometry for robot {msg.robot_id!r}, not {robot_id!r}")
+            return
+        tell(loc.on_odometry(msg), key)
+
+    def on_sonar(msg: Sonar, key: str) -> None:
+        if msg.robot_id != robot_id:
+            ctx.count_drop(key, f"sonar for robot {msg.robot_id!r}, not {robot_id!r}")
+            return
+        pose, notices = loc.on_sonar(msg)
+        tell(notices, key)
+        if pose is not None:
+            pose_pub.put(pose)
+            last_stamp["ns"] = msg.stamp_ns
+
+    def publish_cloud() -> None:
+        stamp = last_stamp["ns"]
+        if stamp is not None and stamp != last_stamp["published"]:
+            cloud_pub.put(loc.particle_cloud(stamp, settings.particles_max))
+            last_stamp["published"] = stamp
+
+    ctx.subscribe(ctx.keys.odom(robot_id), Odometry, on_odom)
+    ctx.subscribe(ctx.keys.sonar(robot_id), Sonar, on_sonar)
+    ctx.every(settings.particles_period_s, publish_cloud)
+    ctx.log.info(
+        "localizing %s on map %r (profile %s, %d particles, %s ray casting)",
+        robot_id, prior_map.name, settings.profile, config.n_particles, config.caster,
+    )  # fmt: skip
