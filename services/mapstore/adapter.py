@@ -89,7 +89,10 @@ def start(ctx: ServiceContext, settings: Settings) -> None:
         for r in rows:  # already committed: acknowledging is safe
             pub = sample_pubs.get(r.cam_id)
             if pub is None:
-                pub = sample_pubs[r.cam_id] = ctx.publisher(keys.sample(r.cam_id), CorrespondenceSample)
+                # Acknowledgements must not be dropped under congestion: BLOCK QoS (the "command" kind).
+                pub = sample_pubs[r.cam_id] = ctx.publisher(
+                    keys.sample(r.cam_id), CorrespondenceSample, kind="command"
+                )
             pub.put(
                 CorrespondenceSample(
                     stamp_ns=r.stamp_ns,

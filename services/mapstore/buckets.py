@@ -40,6 +40,9 @@ class BucketGrid:
         d = np.arange(-self._reach, self._reach + 1, dtype=float)
         self._kernel = (d[:, None] ** 2 + d[None, :] ** 2 <= rb * rb + 1e-9).astype(np.float64)
         self.disc = np.zeros((3, self.rows, self.cols))
+        # Changes of bucket means not yet stamped into `disc`: (r, c) -> [d non-empty, d mean x, d mean y].
+        # Applied at the next lookup, so ingest stays cheap and a lookup always sees every added sample.
+        self._pending: dict[tuple[int, int], list[float]] = {}
         self._tree: cKDTree | None = None
         self._tree_dirty = 0
         self.samples = 0
@@ -70,12 +73,16 @@ class BucketGrid:
         self.sum_c[r, c, 1] += centre_y
         self.sum_r[r, c] += radius_m
         nx, ny = self._mean(r, c)
-        k = self._reach
-        r0, r1 = max(r - k, 0), min(r + k + 1, self.rows)
-        c0, c1 = max(c - k, 0), min(c + k + 1, self.cols)
-        stamp = self._kernel[r0 - r + k : r1 - r + k, c0 - c + k : c1 - c + k]
-        delta = np.array([1.0 if was_empty else 0.0, nx - ox, ny - oy])
-        self.disc[:, r0:r1, c0:c1] += delta[:, None, None] * stamp
+        key = (r, c)
+        d = self._pending.get(key)
+        if d is None:
+            self._pending[key] = [1.0 if was_empty else 0.0, nx - ox, ny - oy]
+        else:
+            d[0] += 1.0 if was_empty else 0.0
+            d[1] += nx - ox
+            d[2] += ny - oy
+        if len(self._pending) >= 5000:  # bound the backlog when nobody looks up for a long time
+            self.rebuild()
         self.samples += 1
         self._tree_dirty += 1
 
@@ -98,8 +105,22 @@ class BucketGrid:
         self.n_hat = field.at_many(centres_px).reshape(self.rows, self.cols, 2)
         self.rebuild()
 
+    def _apply_pending(self) -> None:
+        """Stamp the pending bucket changes into the disc sums (a full rebuild when there are many)."""
+        if len(self._pending) > 1500:
+            self.rebuild()
+            return
+        k = self._reach
+        for (r, c), d in self._pending.items():
+            r0, r1 = max(r - k, 0), min(r + k + 1, self.rows)
+            c0, c1 = max(c - k, 0), min(c + k + 1, self.cols)
+            stamp = self._kernel[r0 - r + k : r1 - r + k, c0 - c + k : c1 - c + k]
+            self.disc[:, r0:r1, c0:c1] += np.asarray(d)[:, None, None] * stamp
+        self._pending.clear()
+
     def rebuild(self) -> None:
         """Recompute the disc sums from the bucket sums (also removes accumulated rounding)."""
+        self._pending.clear()
         n = self.count
         nz = n > 0
         safe = np.where(nz, n, 1)
@@ -134,6 +155,8 @@ class BucketGrid:
     # ---------------------------------------------------------------------------------------- lookup
     def lookup(self, u: float, v: float) -> tuple[float, float, int] | None:
         """Pixel → (x m, y m, buckets averaged), or None when no bucket lies within the radius."""
+        if self._pending:
+            self._apply_pending()
         r = min(max(int(round(v / self.bucket_px)), 0), self.rows - 1)
         c = min(max(int(round(u / self.bucket_px)), 0), self.cols - 1)
         n, sx, sy = self.disc[:, r, c].tolist()
@@ -143,6 +166,8 @@ class BucketGrid:
 
     def lookup_many(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """N pixels → (N x 2 ground, N buckets averaged); rows with 0 buckets are NaN (unknown)."""
+        if self._pending:
+            self._apply_pending()
         r = np.clip(np.rint(uv[:, 1] / self.bucket_px).astype(np.int64), 0, self.rows - 1)
         c = np.clip(np.rint(uv[:, 0] / self.bucket_px).astype(np.int64), 0, self.cols - 1)
         n, sx, sy = self.disc[:, r, c]

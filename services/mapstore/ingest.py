@@ -50,6 +50,10 @@ class Candidate:
     height: int
 
 
+def _stamp(p: PoseEstimate) -> int:
+    return p.stamp_ns
+
+
 class Pairer:
     """Pairs Detections with PoseEstimates by stamp. Pure: time comes only from the messages."""
 
@@ -155,8 +159,7 @@ class Pairer:
         if not buf:
             self._reject("no_pose_within_skew")
             return None
-        stamps = [p.stamp_ns for p in buf]
-        i = bisect.bisect_left(stamps, det.stamp_ns)
+        i = bisect.bisect_left(buf, det.stamp_ns, key=_stamp)
         before = buf[i - 1] if i > 0 else None
         after = buf[i] if i < len(buf) else None
         skew = self.cfg.max_skew_ns

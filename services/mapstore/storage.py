@@ -43,7 +43,7 @@ CREATE TABLE IF NOT EXISTS cameras (
 """
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class SampleRow:
     """One stored sample: the contact pixel, the robot centre it was paired with, and the shifted ground point.
 
@@ -109,13 +109,12 @@ class SampleStore:
         """
         if not rows:
             return []
-        out: list[SampleRow] = []
         cur = self._db.cursor()
         cur.execute("BEGIN IMMEDIATE")
         try:
-            for r in rows:
-                cur.execute(
-                    f"INSERT INTO samples ({_COLUMNS}) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?)",
+            cur.executemany(
+                f"INSERT INTO samples ({_COLUMNS}) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                [
                     (
                         r.cam_id,
                         r.robot_id,
@@ -130,14 +129,18 @@ class SampleStore:
                         r.pose_stamp_ns,
                         r.pose_confidence,
                         r.blob_confidence,
-                    ),
-                )
-                out.append(_with_id(r, int(cur.lastrowid)))
+                    )
+                    for r in rows
+                ],
+            )
+            # One writer inside BEGIN IMMEDIATE, no deletes: the new rowids are the last len(rows) ones.
+            last = int(cur.execute("SELECT last_insert_rowid()").fetchone()[0])
             cur.execute("COMMIT")
         except BaseException:
             cur.execute("ROLLBACK")
             raise
-        return out
+        first = last - len(rows) + 1
+        return [_with_id(r, first + i) for i, r in enumerate(rows)]
 
     def set_camera(self, cam_id: str, width: int, height: int) -> None:
         """Record a camera's image size (committed at once)."""

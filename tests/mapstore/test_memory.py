@@ -13,7 +13,7 @@ from services.mapstore.table import TableConfig
 
 def _feed_laps(ms: MapStore, cam, laps: range) -> None:
     for lap in laps:
-        msgs, _ = synthetic.feed(cam, n=1500, seed=lap, t0_ns=10**9 + lap * 10**12)
+        msgs, _ = synthetic.feed(cam, n=1000, seed=lap, t0_ns=10**9 + lap * 10**12)
         for k in range(0, len(msgs), 100):
             ms.ingest(msgs[k : k + 100])
         del msgs
@@ -27,7 +27,7 @@ def _traced_after_refit(ms: MapStore) -> int:
 
 def test_memory_does_not_grow_with_the_number_of_samples(tmp_path):
     cam = synthetic.demo_camera()
-    cfg = CoreConfig(table=TableConfig(reservoir_max=2000))
+    cfg = CoreConfig(table=TableConfig(reservoir_max=1500))
     ms = MapStore(SampleStore(tmp_path / "s.db", synchronous="NORMAL"), cfg)
     tracemalloc.start()
     try:
@@ -35,13 +35,19 @@ def test_memory_does_not_grow_with_the_number_of_samples(tmp_path):
         table = ms.tables["cam0"]
         base = _traced_after_refit(ms)
         fixed = table.memory_bytes()
-        _feed_laps(ms, cam, range(2, 5))  # 2.5x the samples
-        grown = _traced_after_refit(ms) - base
+        _feed_laps(ms, cam, range(2, 5))
+        grown_1 = _traced_after_refit(ms) - base
+        n_1 = ms.store.count()
+        _feed_laps(ms, cam, range(5, 8))
+        grown_2 = _traced_after_refit(ms) - base
     finally:
         tracemalloc.stop()
-    assert ms.store.count() >= 3 * table.cfg.reservoir_max
-    assert table.samples == ms.store.count()
+    n_2 = ms.store.count()
+    assert n_2 - n_1 >= 2 * table.cfg.reservoir_max
+    assert table.samples == n_2
     assert table.memory_bytes() <= 1.02 * fixed  # the fitted grids' shape follows the floor's extent only
-    # ~4500 more samples; a per-sample leak of even 50 bytes would show as 225 kB.
-    assert grown < 100_000, f"memory grew by {grown} bytes over 4500 samples"
+    # No per-sample term: ~3000 more samples cost nothing more (a 50-byte-per-sample leak would be 150 kB).
+    # What moves a little is the fitted inverse grid, whose shape follows the floor area seen so far.
+    assert grown_1 < 200_000, f"memory grew by {grown_1} bytes by {n_1} samples"
+    assert grown_2 - grown_1 < 50_000, f"memory grew by {grown_2 - grown_1} bytes over {n_2 - n_1} samples"
     ms.store.close()

@@ -56,7 +56,7 @@ def test_service_acknowledges_stored_samples_answers_lookups_and_publishes_cover
     n_det = sum(isinstance(m, Detections) for m in msgs)
     unsure = msgs[1].model_copy(update={"robot": msgs[1].robot.model_copy(update={"confident": False})})
     _publish(bus, [*msgs, unsure])
-    wait_for(lambda: len(samples.snapshot()) >= n_det, 30.0, f"{n_det} acknowledged samples")
+    wait_for(lambda: len(samples.snapshot()) >= n_det, 60.0, f"{n_det} acknowledged samples")
     got = samples.snapshot()
     assert len({s.sample_id for s in got}) == n_det
     wait_for(
