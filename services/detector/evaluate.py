@@ -104,9 +104,11 @@ def run(
         r = renderer.render(t, bodies, crowd)
         predictions = None
         if predict and present:
-            uv = renderer.ground_to_pixel(np.array([[robot.x, robot.y]]))[0]
-            if np.all(np.isfinite(uv)):
-                predictions = {rid: ((float(uv[0]) + 3.0, float(uv[1]) - 3.0), 6.0)}
+            # what a mapping store trained on contact pixels would predict for this pose: the true contact
+            # pixel, off by a few pixels, with its stated uncertainty
+            tc = _true_contact(r.labels == 1)
+            if tc is not None:
+                predictions = {rid: ((tc[0] + 3.0, tc[1] - 3.0), 6.0)}
         res = core.step(r.image_bgr, stamp, i, predictions)
         if res.mask is None:
             continue

@@ -1,0 +1,235 @@
+"""The detector service: `intercept service detector --id cam0 [--config FILE]`, one instance per camera.
+
+Subscribes `cam/<cam>/frame` (latest only), `robot/<id>/odom` and `robot/<id>/pose` of the configured robots
+and `cam/<cam>/command` (relearn); publishes Detections on `cam/<cam>/detections` for every frame, a debug
+mask at a low rate on `cam/<cam>/mask`, and -- when autonomous targets are enabled -- Targets on
+`target/<cam>` with an INTRUDER_SEEN event. A helper thread asks the mapping store (`map/<cam>/lookup`,
+ground -> pixel) where each robot's latest converged pose should appear; the answer is handed to the core
+as a predicted pixel with its uncertainty, grown with the pose's age.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import cv2
+from pydantic import BaseModel, Field
+
+from schemas.messages import (
+    CameraFrame,
+    Detections,
+    DetectorCommand,
+    EventKind,
+    LookupReply,
+    LookupRequest,
+    Odometry,
+    PixelFormat,
+    PoseEstimate,
+    Target,
+    TargetSource,
+)
+from services.camera.core import decode_image
+from services.detector.background import W4Params
+from services.detector.blobs import BlobParams
+from services.detector.core import DetectorConfig, DetectorCore
+from services.detector.robot_pick import PickParams
+from services.detector.zones import Zone, ZoneParams
+from services.runtime import ServiceContext, ServiceSettings
+
+SERVICE = "detector"
+
+
+class ZoneSetting(BaseModel):
+    """A watched image zone: a polygon of (u, v) pixels."""
+
+    name: str = Field(min_length=1, max_length=64)
+    polygon: list[tuple[float, float]] = Field(min_length=3)
+
+
+class Settings(ServiceSettings):
+    """Detector settings; env overrides `INTERCEPT_DETECTOR_<FIELD>`."""
+
+    cam_id: str | None = Field(default=None, description="defaults to the instance id")
+    robots: list[str] = Field(default_factory=lambda: ["r1"], description="robot ids whose blobs to find")
+    train_s: float = Field(default=60.0, gt=0, description="empty-scene training period, s of frame stamps")
+    k: float = Field(default=4.0, gt=0)
+    d_floor: float = Field(default=4.0, ge=0, description="floor on D(x), grey levels")
+    normalize: bool = True
+    shadow_suppression: bool = True
+    update_tau_s: float = Field(default=30.0, gt=0)
+    median_ksize: int = Field(default=5, ge=0)
+    close_ksize: int = Field(default=9, ge=0)
+    min_area_px: int = Field(default=80, ge=1)
+    down: tuple[float, float] = (0.0, 1.0)
+    confidence_gate: float = Field(default=0.5, ge=0, le=1)
+    autonomous_targets: bool = Field(default=False, description="raise targets from zones (off by default)")
+    zones: list[ZoneSetting] = Field(default_factory=list)
+    dwell_s: float = Field(default=3.0, gt=0)
+    mask_rate_hz: float = Field(default=1.0, gt=0)
+    predict: bool = Field(default=True, description="ask the mapping store where each robot should appear")
+    predict_period_s: float = Field(default=0.5, gt=0)
+    predict_max_age_s: float = Field(default=1.5, gt=0)
+    predict_lag_pxps: float = Field(
+        default=40.0, ge=0, description="extra uncertainty per second of pose age"
+    )
+
+
+def core_config(cam_id: str, s: Settings) -> DetectorConfig:
+    """The core's configuration from the service settings."""
+    return DetectorConfig(
+        cam_id=cam_id,
+        robot_ids=tuple(s.robots),
+        w4=W4Params(
+            k=s.k,
+            d_floor=s.d_floor,
+            train_s=s.train_s,
+            normalize=s.normalize,
+            shadow_suppression=s.shadow_suppression,
+            update_tau_s=s.update_tau_s,
+        ),
+        blobs=BlobParams(
+            median_ksize=s.median_ksize, close_ksize=s.close_ksize, min_area_px=s.min_area_px, down=s.down
+        ),
+        pick=PickParams(gate=s.confidence_gate),
+        zones=ZoneParams(
+            enabled=s.autonomous_targets,
+            zones=tuple(Zone(z.name, tuple(z.polygon)) for z in s.zones),
+            dwell_s=s.dwell_s,
+        ),
+    )
+
+
+class Detector:
+    """Worker-thread side: everything but the lookup thread runs on the service's one worker thread."""
+
+    def __init__(self, ctx: ServiceContext, s: Settings) -> None:
+        self.ctx, self.s = ctx, s
+        self.cam_id = s.cam_id or ctx.instance_id
+        self.core = DetectorCore(core_config(self.cam_id, s))
+        keys = ctx.keys
+        self.det_pub = ctx.publisher(keys.detections(self.cam_id), Detections)
+        self.mask_pub = ctx.publisher(keys.mask(self.cam_id), CameraFrame, kind="frame")
+        self.target_pub = ctx.publisher(keys.target(self.cam_id), Target, kind="command")
+        self.last_mask_ns: int | None = None
+        self.poses: dict[str, PoseEstimate] = {}
+        self.pose_lock = threading.Lock()
+        self.predicted: dict[str, tuple[int, tuple[float, float], float]] = {}
+        """robot -> (pose stamp ns, pixel, 1-sigma px)"""
+
+    # ------------------------------------------------------------------------------------ inputs
+    def on_frame(self, frame: CameraFrame, key: str) -> None:
+        if frame.cam_id != self.cam_id:
+            self.ctx.count_drop(key, f"frame of camera {frame.cam_id}, expected {self.cam_id}")
+            return
+        try:
+            image = decode_image(frame)
+            result = self.core.step(image, frame.stamp_ns, frame.seq, self._predictions(frame.stamp_ns))
+        except ValueError as exc:
+            self.ctx.count_drop(key, f"bad frame: {exc}")
+            return
+        self.det_pub.put(result.detections)
+        for t in result.targets:
+            self.target_pub.put(
+                Target(
+                    stamp_ns=frame.stamp_ns,
+                    target_id=t.target_id,
+                    cam_id=self.cam_id,
+                    pixel=t.pixel,
+                    source=TargetSource.DETECTOR,
+                    track_id=t.track_id,
+                )  # fmt: skip
+            )
+            if t.new:
+                self.ctx.event(
+                    EventKind.INTRUDER_SEEN, f"track {t.track_id} stayed {self.s.dwell_s:g} s in zone {t.zone}",
+                    severity="alarm", cam_id=self.cam_id, target_id=t.target_id, track_id=t.track_id,
+                    pixel=t.pixel,
+                )  # fmt: skip
+        self._maybe_publish_mask(result.mask, frame)
+
+    def _maybe_publish_mask(self, mask, frame: CameraFrame) -> None:  # noqa: ANN001 - ndarray or None
+        if mask is None:
+            return
+        period_ns = 1e9 / self.s.mask_rate_hz
+        if self.last_mask_ns is not None and frame.stamp_ns - self.last_mask_ns < period_ns:
+            return
+        self.last_mask_ns = frame.stamp_ns
+        ok, buf = cv2.imencode(".jpg", mask, [cv2.IMWRITE_JPEG_QUALITY, 70])
+        if ok:
+            h, w = mask.shape
+            self.mask_pub.put(
+                CameraFrame(
+                    stamp_ns=frame.stamp_ns,
+                    cam_id=self.cam_id,
+                    seq=frame.seq,
+                    width=w,
+                    height=h,
+                    pixel_format=PixelFormat.JPEG,
+                    pixels=buf.tobytes(),
+                )  # fmt: skip
+            )
+
+    def on_odom(self, odom: Odometry, key: str) -> None:
+        self.core.on_odometry(odom)
+
+    def on_pose(self, pose: PoseEstimate, key: str) -> None:
+        if pose.converged:
+            with self.pose_lock:
+                self.poses[pose.robot_id] = pose
+
+    def on_command(self, cmd: DetectorCommand, key: str) -> None:
+        if cmd.cam_id != self.cam_id:
+            self.ctx.count_drop(key, f"command for camera {cmd.cam_id}")
+            return
+        if cmd.action == "relearn":
+            self.core.relearn()
+            self.ctx.log.info("relearning the background (%g s from the next frame)", self.s.train_s)
+
+    # ------------------------------------------------------------------------------------ predictions
+    def _predictions(self, stamp_ns: int) -> dict[str, tuple[tuple[float, float], float]]:
+        out = {}
+        for rid, (pose_ns, pixel, sigma) in self.predicted.items():
+            age_s = abs(stamp_ns - pose_ns) / 1e9
+            if age_s <= self.s.predict_max_age_s:
+                out[rid] = (pixel, sigma + self.s.predict_lag_pxps * age_s)
+        return out
+
+    def lookup_loop(self) -> None:
+        """Helper thread: ask the mapping store where each robot's latest pose appears in this camera."""
+        key = self.ctx.keys.lookup(self.cam_id)
+        while not self.ctx.stopping.wait(self.s.predict_period_s):
+            with self.pose_lock:
+                poses = list(self.poses.values())
+            for pose in poses:
+                req = LookupRequest(
+                    stamp_ns=pose.stamp_ns, cam_id=self.cam_id, direction="ground_to_pixel",
+                    point=(pose.x_m, pose.y_m),
+                )  # fmt: skip
+                try:
+                    replies = self.ctx.get(key, req, LookupReply, timeout_s=0.3)
+                except Exception as exc:  # noqa: BLE001 - a missing mapping store is normal
+                    self.ctx.log.debug("lookup failed: %s", exc)
+                    continue
+                good = [r for r in replies if r.known and r.point is not None]
+                if good:
+                    r = good[0]
+                    sigma = float(r.uncertainty if r.uncertainty is not None else 20.0)
+                    item = (pose.stamp_ns, (float(r.point[0]), float(r.point[1])), sigma)
+                    self.ctx.call_soon(
+                        lambda rid=pose.robot_id, item=item: self.predicted.__setitem__(rid, item)
+                    )
+
+
+def start(ctx: ServiceContext, settings: Settings) -> None:
+    """Declare the detector's subscriptions and publishers."""
+    det = Detector(ctx, settings)
+    keys = ctx.keys
+    ctx.subscribe(keys.frame(det.cam_id), CameraFrame, det.on_frame, latest_only=True)
+    ctx.subscribe(keys.detector_command(det.cam_id), DetectorCommand, det.on_command)
+    for rid in settings.robots:
+        ctx.subscribe(keys.odom(rid), Odometry, det.on_odom)
+        ctx.subscribe(keys.pose(rid), PoseEstimate, det.on_pose)
+    if settings.predict:
+        thread = threading.Thread(target=det.lookup_loop, name=f"detector-lookup-{det.cam_id}", daemon=True)
+        thread.start()
+        ctx.on_stop(lambda: thread.join(timeout=2.0))
