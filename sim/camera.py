@@ -32,6 +32,7 @@ SKIRTING_M = 0.08
 TILE_LINE_M = 0.012
 NOISE_PAD_PX = 32
 NOISE_BANK = 4
+NOISE_OFFSET = 64  # noise beyond ±64 grey levels is clipped
 HEAD_RADIUS_M = 0.11
 SHADE_MIN = 0.55  # share of a colour lit by ambient light alone; the rest is the directional light
 
@@ -68,6 +69,7 @@ _STATIC_CACHE: OrderedDict[tuple, dict[str, np.ndarray]] = OrderedDict()
 _STATIC_FIELDS = (
     "static_bgr",
     "_static_dark",
+    "_static_blurred",
     "depth_m",
     "floor_mask",
     "valid_mask",
@@ -601,6 +603,11 @@ class CameraRenderer:
                 dark.reshape(-1, 3)[edge] = sup["dark"].reshape(len(edge), ss * ss, 3).mean(axis=1)
         self.static_bgr = np.clip(np.rint(lit * self._vignette[..., None]), 0, 255).astype(np.uint8)
         self._static_dark = np.clip(np.rint(dark * self._vignette[..., None]), 0, 255).astype(np.uint8)
+        sigma = self.spec.blur_sigma_px
+        k = 2 * math.ceil(2 * sigma) + 1
+        self._static_blurred = (
+            cv2.GaussianBlur(self.static_bgr, (k, k), sigma) if sigma > 0 else self.static_bgr
+        )
 
     def _build_noise_bank(self) -> None:
         sigma = self.spec.noise_sigma
@@ -609,8 +616,8 @@ class CameraRenderer:
         noise = (
             np.rint(rng.standard_normal(shape, dtype=np.float32) * sigma) if sigma > 0 else np.zeros(shape)
         )
-        self._noise_pos = np.clip(noise, 0, 255).astype(np.uint8)
-        self._noise_neg = np.clip(-noise, 0, 255).astype(np.uint8)
+        # Stored offset by NOISE_OFFSET so one cv2.addWeighted applies gain and noise: img·g + (n + 64) − 64.
+        self._noise = np.clip(noise + NOISE_OFFSET, 0, 255).astype(np.uint8)
 
     # ----- per frame -------------------------------------------------------------------------------------
 
@@ -793,20 +800,17 @@ class CameraRenderer:
                 self._draw_person(self._person_index[name], xy, frame)
         if self.shadow_shift is not None and self.world.lighting.shadow_strength > 0:
             self._cast_shadows(robots, people, frame)
-        img = frame.img
-        if self.spec.blur_sigma_px > 0:
-            k = 2 * math.ceil(2 * self.spec.blur_sigma_px) + 1
-            img = cv2.GaussianBlur(img, (k, k), self.spec.blur_sigma_px)
+        sigma = self.spec.blur_sigma_px
+        img = frame.blurred(self._static_blurred, sigma) if sigma > 0 else frame.img
         rng = np.random.default_rng([*self._seed, int(round(t_s * 1e6)) % (1 << 62)]) if noise else None
         g = self.gain(t_s, rng)
-        if abs(g - 1.0) > 1e-6:
-            img = cv2.convertScaleAbs(img, alpha=g)
         if rng is not None and self.spec.noise_sigma > 0:
             k = int(rng.integers(NOISE_BANK))
             dy, dx = (int(x) for x in rng.integers(0, NOISE_PAD_PX, 2))
-            sl = (k, slice(dy, dy + self.height), slice(dx, dx + self.width))
-            cv2.add(img, self._noise_pos[sl], dst=img)
-            cv2.subtract(img, self._noise_neg[sl], dst=img)
+            bank = self._noise[k, dy : dy + self.height, dx : dx + self.width]
+            img = cv2.addWeighted(img, g, bank, 1.0, -float(NOISE_OFFSET))
+        elif abs(g - 1.0) > 1e-6:
+            img = cv2.convertScaleAbs(img, alpha=g)
         return Render(image_bgr=img, labels=frame.labels, shadow_mask=frame.shadow, t_s=t_s, gain=g)
 
     def encode_jpeg(self, image: np.ndarray) -> bytes:
@@ -827,6 +831,7 @@ class _Frame:
         self.shadow = np.zeros(cam.depth_m.shape, bool)
         self._dark = cam._static_dark
         self._vignette = cam._vignette
+        self.dirty: list[tuple[int, int, int, int]] = []  # pixel boxes changed from the static image
 
     def depth_crop(self, box) -> np.ndarray:
         """The z-buffer (m along the ray) inside a pixel box."""
@@ -840,6 +845,7 @@ class _Frame:
         self.img.reshape(-1, 3)[flat] = (col * self._vignette.reshape(-1)[flat, None] + 0.5).astype(np.uint8)
         self.depth.reshape(-1)[flat] = t
         self.labels.reshape(-1)[flat] = label
+        self.dirty.append(box)
 
     def shade(self, box, shadowed: np.ndarray) -> None:
         """Put the `shadowed` floor pixels of a box in shadow, except where a body is drawn (no stacking)."""
@@ -847,6 +853,21 @@ class _Frame:
         mask = shadowed & (self.labels[v0:v1, u0:u1] == 0)
         self.shadow[v0:v1, u0:u1] |= mask
         np.copyto(self.img[v0:v1, u0:u1], self._dark[v0:v1, u0:u1], where=mask[..., None])
+        self.dirty.append(box)
+
+    def blurred(self, static_blurred: np.ndarray, sigma_px: float) -> np.ndarray:
+        """The frame as through the lens' blur: the pre-blurred static image, re-blurred only around the
+        changed boxes (with enough context that the result equals blurring the whole frame)."""
+        k = 2 * math.ceil(2 * sigma_px) + 1
+        r = k // 2
+        out = static_blurred.copy()
+        h, w = out.shape[:2]
+        for v0, v1, u0, u1 in self.dirty:
+            iv0, iv1, iu0, iu1 = max(v0 - r, 0), min(v1 + r, h), max(u0 - r, 0), min(u1 + r, w)
+            cv0, cv1, cu0, cu1 = max(iv0 - r, 0), min(iv1 + r, h), max(iu0 - r, 0), min(iu1 + r, w)
+            patch = cv2.GaussianBlur(self.img[cv0:cv1, cu0:cu1], (k, k), sigma_px)
+            out[iv0:iv1, iu0:iu1] = patch[iv0 - cv0 : iv1 - cv0, iu0 - cu0 : iu1 - cu0]
+        return out
 
 
 _CORNER_BITS = np.array([[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)], dtype=np.float64)

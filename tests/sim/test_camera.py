@@ -148,15 +148,35 @@ def test_labels_are_exactly_the_pixels_the_bodies_changed(world: World, cam) -> 
     assert empty.labels.max() == 0
 
 
-def test_without_optical_blur_labels_are_exactly_the_changed_pixels() -> None:
+@pytest.fixture(scope="module")
+def sharp() -> CameraRenderer:
+    """The test camera without optical blur, lit so that shadows fall towards it."""
     world = make_world(camera={"blur_sigma_px": 0.0}, light_direction=(-0.5, -0.4, -1.0))
-    sharp = CameraRenderer(world, world.cameras[0])
+    return CameraRenderer(world, world.cameras[0])
+
+
+def test_without_optical_blur_labels_are_exactly_the_changed_pixels(sharp) -> None:
     empty = sharp.render(2.0, [], {}, noise=False)
     frame = sharp.render(2.0, [p3dx_at(3.0, 1.6)], {"walker": (4.2, 2.6)}, noise=False)
     changed = (frame.image_bgr != empty.image_bgr).any(axis=2)
     assert frame.shadow_mask.sum() > 100
     assert not (changed & (frame.labels == 0) & ~frame.shadow_mask).any()
     assert changed[frame.labels > 0].mean() > 0.99
+
+
+def test_optical_blur_equals_blurring_the_whole_sharp_frame(sharp) -> None:
+    world = make_world(light_direction=(-0.5, -0.4, -1.0))
+    soft = CameraRenderer(world, world.cameras[0])
+    bodies = [p3dx_at(3.0, 1.6), p3dx_at(5.7, 0.3), p3dx_at(0.4, 0.5)]  # in view, at the image edge, under it
+    people = {"walker": (4.2, 2.6)}
+    expected = cv2.GaussianBlur(
+        sharp.render(2.0, bodies, people, noise=False).image_bgr.astype(np.float32), (3, 3), 0.5
+    )
+    got = soft.render(2.0, bodies, people, noise=False).image_bgr
+    # Up to two 8-bit roundings, scaled by the lighting gain (applied after the blur in one, before in the other).
+    diff = np.abs(got.astype(np.float32) - expected)
+    assert diff.max() <= 1.5
+    assert diff.mean() < 0.3
 
 
 def test_robot_blob_centroid_sits_above_its_ground_contact(cam) -> None:
