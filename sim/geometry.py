@@ -15,9 +15,17 @@ from sim.world import World
 _EPS = 1e-12
 
 
-def closed_edges(polygon: np.ndarray) -> np.ndarray:
-    """The edges of a closed polygon (M, 2) as an (M, 4) segment array."""
+def _signed_area(polygon: np.ndarray) -> float:
+    x, y = polygon[:, 0], polygon[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+
+def closed_edges(polygon: np.ndarray, free_inside: bool = False) -> np.ndarray:
+    """The edges of a closed polygon (M, 2) as an (M, 4) segment array, oriented so that the free side (inside
+    if `free_inside`, else outside) is on the left of each edge a -> b."""
     polygon = np.asarray(polygon, dtype=np.float64).reshape(-1, 2)
+    if (_signed_area(polygon) > 0) != free_inside:  # CCW has its inside on the left
+        polygon = polygon[::-1]
     return np.hstack([polygon, np.roll(polygon, -1, axis=0)])
 
 
@@ -37,8 +45,9 @@ def thick_wall_faces(points: np.ndarray, thickness_m: float) -> np.ndarray:
 
 
 def world_segments(world: World, include_clutter: bool = True) -> np.ndarray:
-    """Every physical face in the world as segments: outline, thick interior walls, all solids."""
-    parts = [closed_edges(np.asarray(world.outline))]
+    """Every physical face in the world as segments (outline, thick interior walls, solids), each oriented with
+    free space on its left."""
+    parts = [closed_edges(np.asarray(world.outline), free_inside=True)]
     for wall in world.walls:
         parts.append(thick_wall_faces(np.asarray(wall.points), wall.thickness_m))
     for solid in world.solids:
@@ -50,7 +59,12 @@ def world_segments(world: World, include_clutter: bool = True) -> np.ndarray:
 class Scene:
     """Static wall faces with their per-segment terms precomputed, for fast ray casts and clearances."""
 
-    def __init__(self, segments: np.ndarray) -> None:
+    CELL_M = 1.0
+    MARGIN_M = 0.35  # ray origins may lie this far outside the cell of the point `local` is asked for
+
+    def __init__(self, segments: np.ndarray, reach_m: float = 5.0, oriented: bool = False) -> None:
+        """`oriented`: each segment has free space on its left (as `world_segments` gives them), which lets
+        `local` drop faces seen from behind; `reach_m`: the longest ray `local` must serve."""
         segments = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
         ex, ey = segments[:, 2] - segments[:, 0], segments[:, 3] - segments[:, 1]
         keep = ex * ex + ey * ey > _EPS
@@ -59,6 +73,30 @@ class Scene:
         self.ex, self.ey = ex[keep], ey[keep]
         self.len2 = self.ex * self.ex + self.ey * self.ey
         self.length = np.sqrt(self.len2)
+        self.reach_m = reach_m
+        self.oriented = oriented
+        self._local: dict[tuple[int, int], Scene] = {}
+
+    def local(self, x_m: float, y_m: float) -> Scene:
+        """The faces a ray of length <= `reach_m` from within `MARGIN_M` of (x, y)'s 1 m cell can hit first (cached)."""
+        key = (math.floor(x_m / self.CELL_M), math.floor(y_m / self.CELL_M))
+        scene = self._local.get(key)
+        if scene is None:
+            c, m = self.CELL_M, self.MARGIN_M
+            x0, y0 = key[0] * c - m, key[1] * c - m
+            w = c + 2 * m
+            corners = np.array([(x0, y0), (x0 + w, y0), (x0, y0 + w), (x0 + w, y0 + w)])
+            # within reach of the widened cell: distance from its centre <= reach + half its diagonal
+            cx, cy = x0 + w / 2, y0 + w / 2
+            dx, dy = cx - self.ax, cy - self.ay
+            s = np.clip((dx * self.ex + dy * self.ey) / self.len2, 0.0, 1.0) if len(self.ax) else dx
+            near = np.hypot(dx - s * self.ex, dy - s * self.ey) <= self.reach_m + w * math.sqrt(0.5)
+            if self.oriented:  # a face with the whole cell behind it is never the first hit
+                side = (corners[:, None, 0] - self.ax) * self.ey - (corners[:, None, 1] - self.ay) * self.ex
+                near &= (side < 1e-9).any(axis=0)  # left of a -> b: cross(e, p - a) > 0  <=>  side < 0
+            scene = Scene(self.segments[near], reach_m=self.reach_m)
+            self._local[key] = scene
+        return scene
 
     def clearance_m(self, x_m: float, y_m: float) -> float:
         """Distance from a point to the nearest face (inf if there are none)."""

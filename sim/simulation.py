@@ -36,7 +36,8 @@ class Simulation:
         self.physics_dt_s = physics_dt_s
         self.lock = threading.RLock()
         self.segments = world_segments(self.world, include_clutter=True)
-        self.scene = Scene(self.segments)
+        reach_m = max(robot_model(r.model).sonar_max_range_m for r in self.world.robots) + 0.05
+        self.scene = Scene(self.segments, reach_m=reach_m, oriented=True)
         root = np.random.SeedSequence([self.world.seed, seed])
         child = root.spawn(len(self.world.robots))
         self.robots: dict[str, SimRobot] = {}

@@ -103,7 +103,7 @@ class SonarRing:
         dirs = np.empty((len(angles), 2))
         dirs[:, 0] = np.cos(angles)
         dirs[:, 1] = np.sin(angles)
-        dist, cos_inc = scene.ray_cast(origins, dirs, circles)
+        dist, cos_inc = scene.local(x, y).ray_cast(origins, dirs, circles)
         dist = np.where(cos_inc >= self._cos_max_incidence, dist, np.inf).reshape(len(units), k)
         echo = dist.min(axis=1)
         max_r, min_r = self.model.sonar_max_range_m, self.model.sonar_min_range_m

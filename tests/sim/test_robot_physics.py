@@ -183,3 +183,27 @@ def test_other_robots_are_obstacles():
     sim.step(6.0)
     assert r1.stalled
     assert math.hypot(r2.x_m - r1.x_m, r2.y_m - r1.y_m) >= r1.model.radius_m + r2.model.radius_m - 1e-6
+
+
+@pytest.mark.parametrize("name", ["paper", "office", "hall"])
+def test_the_sonars_local_face_set_gives_the_same_first_hits_as_the_whole_world(name):
+    sim = Simulation(name, seed=0)
+    scene = sim.scene
+    rng = np.random.default_rng(1)
+    x0, y0, x1, y1 = sim.world.make_prior_map().bounds()
+    checked = 0
+    while checked < 150:
+        x, y = rng.uniform(x0, x1), rng.uniform(y0, y1)
+        if not sim.is_free(x, y, "r1"):
+            continue
+        checked += 1
+        ang = rng.uniform(-math.pi, math.pi, 40)
+        origins = np.array([x, y]) + 0.25 * np.column_stack([np.cos(ang), np.sin(ang)])  # transducer ring
+        heading = ang + rng.normal(0, 0.5, 40)
+        dirs = np.column_stack([np.cos(heading), np.sin(heading)])
+        full, cos_full = scene.ray_cast(origins, dirs)
+        local, cos_local = scene.local(x, y).ray_cast(origins, dirs)
+        within = full <= scene.reach_m
+        np.testing.assert_allclose(local[within], full[within], atol=1e-9)
+        np.testing.assert_allclose(cos_local[within], cos_full[within], atol=1e-9)
+        assert len(scene.local(x, y).ax) <= len(scene.ax)
