@@ -7,6 +7,7 @@ LOCALIZATION_OK / LOCALIZATION_LOST events. All logic is in localizer.py (time f
 
 from __future__ import annotations
 
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -42,17 +43,32 @@ class Settings(ServiceSettings):
 
 
 def start(ctx: ServiceContext, settings: Settings) -> None:
-    """Build the localizer on the prior map (loading or building the range table) and wire it to the bus."""
+    """Wire the localizer to the bus; the range table is loaded (or built, seconds) on a side thread."""
     robot_id = settings.robot_id or ctx.instance_id
     prior_map = load_prior_map(settings.map_file)
+    model = robot_model(settings.model)
     config = profile_config(settings.profile, **settings.overrides)
-    loc = Localizer(
-        prior_map, robot_model(settings.model), config, robot_id, seed=settings.seed,
-        cache_dir=settings.table_cache_dir,
-    )  # fmt: skip
     pose_pub = ctx.publisher(ctx.keys.pose(robot_id), PoseEstimate)
     cloud_pub = ctx.publisher(ctx.keys.particles(robot_id), ParticleCloud)
-    last_stamp: dict[str, int | None] = {"ns": None, "published": None}
+    state: dict[str, Any] = {"loc": None, "stamp_ns": None, "cloud_stamp_ns": None}
+
+    def build() -> None:
+        try:
+            loc = Localizer(
+                prior_map, model, config, robot_id, seed=settings.seed, cache_dir=settings.table_cache_dir
+            )
+        except Exception as exc:  # noqa: BLE001 - reported as the service's status, not a crash
+            text = f"cannot build the localizer on map {prior_map.name!r}: {exc}"
+            ctx.call_soon(lambda: ctx.set_status("fault", text))
+            return
+        ctx.call_soon(lambda: ready(loc))
+
+    def ready(loc: Localizer) -> None:
+        state["loc"] = loc
+        ctx.log.info(
+            "localizing %s on map %r (profile %s, %d particles, %s ray casting)",
+            robot_id, prior_map.name, settings.profile, config.n_particles, config.caster,
+        )  # fmt: skip
 
     def tell(notices: list[Notice], key: str) -> None:
         for n in notices:
@@ -61,32 +77,36 @@ def start(ctx: ServiceContext, settings: Settings) -> None:
             elif n.kind is not None:
                 ctx.event(n.kind, f"{robot_id}: {n.text}", severity=n.severity, robot_id=robot_id)
 
+    def usable(robot: str, key: str) -> Localizer | None:
+        if robot != robot_id:
+            ctx.count_drop(key, f"message for robot {robot!r}, not {robot_id!r}")
+            return None
+        if state["loc"] is None:
+            ctx.count_drop(key, "localizer starting: range table not ready")
+        return state["loc"]
+
     def on_odom(msg: Odometry, key: str) -> None:
-        if msg.robot_id != robot_id:
-            ctx.count_drop(key, f"odometry for robot {msg.robot_id!r}, not {robot_id!r}")
-            return
-        tell(loc.on_odometry(msg), key)
+        loc = usable(msg.robot_id, key)
+        if loc is not None:
+            tell(loc.on_odometry(msg), key)
 
     def on_sonar(msg: Sonar, key: str) -> None:
-        if msg.robot_id != robot_id:
-            ctx.count_drop(key, f"sonar for robot {msg.robot_id!r}, not {robot_id!r}")
+        loc = usable(msg.robot_id, key)
+        if loc is None:
             return
         pose, notices = loc.on_sonar(msg)
         tell(notices, key)
         if pose is not None:
             pose_pub.put(pose)
-            last_stamp["ns"] = msg.stamp_ns
+            state["stamp_ns"] = msg.stamp_ns
 
     def publish_cloud() -> None:
-        stamp = last_stamp["ns"]
-        if stamp is not None and stamp != last_stamp["published"]:
-            cloud_pub.put(loc.particle_cloud(stamp, settings.particles_max))
-            last_stamp["published"] = stamp
+        stamp = state["stamp_ns"]
+        if stamp is not None and stamp != state["cloud_stamp_ns"]:
+            cloud_pub.put(state["loc"].particle_cloud(stamp, settings.particles_max))
+            state["cloud_stamp_ns"] = stamp
 
     ctx.subscribe(ctx.keys.odom(robot_id), Odometry, on_odom)
     ctx.subscribe(ctx.keys.sonar(robot_id), Sonar, on_sonar)
     ctx.every(settings.particles_period_s, publish_cloud)
-    ctx.log.info(
-        "localizing %s on map %r (profile %s, %d particles, %s ray casting)",
-        robot_id, prior_map.name, settings.profile, config.n_particles, config.caster,
-    )  # fmt: skip
+    threading.Thread(target=build, name="localizer-table", daemon=True).start()

@@ -20,7 +20,12 @@ ROOM = PriorMap(
     name="room",
     outline=((0, 0), (8, 0), (8, 6), (0, 6)),
     walls=(((3, 0), (3, 2.5)), ((5.5, 6), (5.5, 4), (7, 4))),
-    obstacles=(((1, 4), (2, 4), (2, 5), (1, 5)), ((5, 1.2), (6.5, 1.2), (6.5, 2), (5, 2))),
+    # Deliberately without symmetries (a rotated copy of the room must not fit the readings).
+    obstacles=(
+        ((1, 3.8), (2.4, 3.8), (1, 5)),
+        ((5, 1.2), (6.5, 1.2), (6.5, 2), (5, 2)),
+        ((7.4, 5.4), (8, 5.4), (8, 6)),
+    ),
 )
 
 
