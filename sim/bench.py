@@ -4,6 +4,8 @@
   over `--frames` renders, first one excluded). Target ≤ 10 ms (four cameras at 15 fps on one core).
 - `lockstep_speedup`: sim seconds per wall second for the `paper` world with one robot driving, its sonar
   ring firing (SIPs at 10 Hz read every 100 ms) and one camera rendered at 5 fps. Target ≥ 20.
+- `lockstep_speedup_cpu`: the same per CPU second of this process (what it would be on an idle core; the
+  wall-clock figure drops when other jobs share the machine).
 - `physics_only_speedup`: the same without the camera.
 """
 
@@ -33,8 +35,9 @@ def bench_render(frames: int, seed: int) -> tuple[float, int]:
     return statistics.median(times[1:]), cam.width
 
 
-def bench_lockstep(sim_s: float, seed: int, camera_fps: float | None) -> float:
-    """Sim seconds per wall second for a driving robot (+ one camera at `camera_fps` if given)."""
+def bench_lockstep(sim_s: float, seed: int, camera_fps: float | None) -> tuple[float, float]:
+    """Sim seconds per wall second and per CPU second of this process, for a driving robot (+ one camera at
+    `camera_fps` if given)."""
     sim = Simulation("paper", seed=seed)
     rid = sim.robot_ids[0]
     cam_id = sim.world.cameras[0].id
@@ -42,7 +45,7 @@ def bench_lockstep(sim_s: float, seed: int, camera_fps: float | None) -> float:
         sim.renderer(cam_id)  # the static scene is cast once per camera, outside the timed loop
     steps = int(round(sim_s / 0.1))
     frame_every = int(round(10 / camera_fps)) if camera_fps else 0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for k in range(steps):
         sim.set_command(rid, 0.3, 0.4 if (k // 40) % 2 else -0.4)
         sim.step(0.1)
@@ -50,7 +53,7 @@ def bench_lockstep(sim_s: float, seed: int, camera_fps: float | None) -> float:
         sim.sonar(rid)
         if frame_every and k % frame_every == 0:
             sim.render(cam_id)
-    return sim_s / (time.perf_counter() - t0)
+    return sim_s / (time.perf_counter() - t0), sim_s / max(1e-9, time.process_time() - c0)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -62,13 +65,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
     render_ms, width = bench_render(args.frames, args.seed)
-    speedup = bench_lockstep(args.sim_seconds, args.seed, camera_fps=5.0)
-    physics = bench_lockstep(args.sim_seconds, args.seed, camera_fps=None)
+    speedup, speedup_cpu = bench_lockstep(args.sim_seconds, args.seed, camera_fps=5.0)
+    physics, _ = bench_lockstep(args.sim_seconds, args.seed, camera_fps=None)
     result = {
         "render_ms_median": round(render_ms, 2),
         "render_width": width,
         "render_target_ms": 10.0,
         "lockstep_speedup": round(speedup, 1),
+        "lockstep_speedup_cpu": round(speedup_cpu, 1),
         "lockstep_target": 20.0,
         "physics_only_speedup": round(physics, 1),
         "peer": "wall clock (real time = 1.0x); render target 10 ms = 4 cameras x 15 fps on one core",
