@@ -16,6 +16,7 @@ import re
 import socket
 import threading
 import time
+from collections.abc import Iterable
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 log = logging.getLogger(__name__)
@@ -38,9 +39,17 @@ class _Feed:
 class MjpegServer:
     """A threaded HTTP server of camera streams on `host:port` (port 0 picks a free port; see `.port`)."""
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 0) -> None:
-        """Configure; nothing listens until `start()`."""
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        cameras: Iterable[str] = (),
+        client_timeout_s: float = SEND_TIMEOUT_S,
+    ) -> None:
+        """Configure (optionally listing `cameras` so their URLs answer before the first frame); nothing
+        listens until `start()`. A client that sends or takes nothing for `client_timeout_s` is dropped."""
         self.host = host
+        self.client_timeout_s = client_timeout_s
         self._requested_port = port
         self._feeds: dict[str, _Feed] = {}
         self._lock = threading.Lock()
@@ -51,6 +60,8 @@ class MjpegServer:
         self.clients = 0  # open stream connections
         self.dropped_clients = 0  # streams ended by a client error or timeout
         self.bad_requests = 0
+        for cam_id in cameras:
+            self.add_camera(cam_id)
 
     @property
     def port(self) -> int:
@@ -67,7 +78,7 @@ class MjpegServer:
         """Bind and serve on a background thread."""
         if self._httpd is not None:
             return self
-        handler = type("Handler", (_Handler,), {"mjpeg": self})
+        handler = type("Handler", (_Handler,), {"mjpeg": self, "timeout": self.client_timeout_s})
         self._httpd = ThreadingHTTPServer((self.host, self._requested_port), handler)
         self._httpd.daemon_threads = True
         self._thread = threading.Thread(target=self._httpd.serve_forever, name="mjpeg-server", daemon=True)
@@ -124,6 +135,9 @@ class _Handler(BaseHTTPRequestHandler):
     mjpeg: MjpegServer
     protocol_version = "HTTP/1.0"
     default_request_version = "HTTP/1.0"  # answer even a malformed request line with a status line
+    timeout = (
+        SEND_TIMEOUT_S  # socket timeout from the start: a client that never finishes its request is dropped
+    )
     server_version = "intercept-sim-mjpeg/1"
 
     def log_message(self, format: str, *args) -> None:  # noqa: A002 - the base class's name
@@ -153,7 +167,6 @@ class _Handler(BaseHTTPRequestHandler):
 
     def _respond(self, body: bool) -> None:
         try:
-            self.connection.settimeout(SEND_TIMEOUT_S)
             path = self.path.split("?", 1)[0]
             if path in ("/", "/index.txt"):
                 lines = [f"{c}  /cam/{c}.mjpg  /cam/{c}.jpg" for c in self.mjpeg.cameras()]

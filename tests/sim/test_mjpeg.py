@@ -51,8 +51,7 @@ def cam() -> CameraRenderer:
 
 @pytest.fixture
 def served(cam) -> Iterator[tuple[MjpegServer, Feeder]]:
-    server = MjpegServer("127.0.0.1", 0)
-    server.add_camera("cam0")
+    server = MjpegServer("127.0.0.1", 0, cameras=["cam0"], client_timeout_s=1.0)
     server.start()
     feeder = Feeder(server, cam)
     feeder.thread.start()
@@ -98,13 +97,13 @@ def test_snapshot_and_index(served) -> None:
         assert "/cam/cam0.mjpg" in r.read().decode()
 
 
-def _raw_stream(port: int, rcvbuf: int | None = None) -> socket.socket:
+def _raw_stream(port: int, rcvbuf: int | None = None, path: str = "/cam/cam0.mjpg") -> socket.socket:
     s = socket.socket()
     if rcvbuf:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
     s.settimeout(TIMEOUT_S)
     s.connect(("127.0.0.1", port))
-    s.sendall(b"GET /cam/cam0.mjpg HTTP/1.1\r\nHost: x\r\n\r\n")
+    s.sendall(f"GET {path} HTTP/1.1\r\nHost: x\r\n\r\n".encode())
     return s
 
 
@@ -123,13 +122,15 @@ def test_vanished_and_stalled_clients_do_not_block_others_or_the_sim(served) -> 
         frames = read_frames(server.url("cam0"), 10)
         assert len(frames) == 10
         assert max(feeder.update_s) < 0.05  # publishing never waited on a client
+        half.settimeout(TIMEOUT_S)
+        assert half.recv(100) == b""  # the half-sent request timed out and was closed
+        deadline = time.monotonic() + TIMEOUT_S
+        while server.dropped_clients < 2 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert server.dropped_clients >= 2  # the reset one and the stalled one
     finally:
         half.close()
         stalled.close()
-    deadline = time.monotonic() + TIMEOUT_S
-    while server.dropped_clients < 1 and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert server.dropped_clients >= 1
     assert read_frames(server.url("cam0"), 2)  # and a new client still gets frames
 
 
@@ -147,6 +148,21 @@ def test_bad_requests_get_4xx_and_the_server_keeps_serving(served) -> None:
         assert s.recv(100).split(b" ")[1] == b"501"
     assert server.bad_requests >= 1
     assert read_frames(server.url("cam0"), 2)
+
+
+def test_stream_waits_for_the_first_frame_of_a_listed_camera(cam) -> None:
+    server = MjpegServer(cameras=["late"]).start()
+    try:
+        s = _raw_stream(server.port, path="/cam/late.mjpg")
+        assert s.recv(4096).startswith(b"HTTP/1.0 200")
+        server.update("late", cam.encode_jpeg(cam.static_bgr))
+        data = b""
+        while b"\r\n\r\n" not in data.split(b"--intercept-frame", 1)[-1]:
+            data += s.recv(65536)
+        assert b"Content-Type: image/jpeg" in data
+        s.close()
+    finally:
+        server.stop()
 
 
 def test_stop_ends_open_streams_promptly(cam) -> None:
