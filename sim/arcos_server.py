@@ -243,7 +243,7 @@ class ArcosSession:
 
     # int-argument commands: value in the protocol's units (mm, mm/s, deg, deg/s, ...)
     def _enable(self, v: int) -> None:
-        self.robot.motors_enabled = v != 0
+        self.robot.motors_enabled = v != 0 and not self.robot.estop_pressed
 
     def _sonar(self, v: int) -> None:
         on = v != 0

@@ -248,6 +248,8 @@ class SimRobot:
             self.stop()
         lim = self.limits
         v_target, w_target = self._desired()
+        if self.estop_pressed:  # the red button cuts motor power: the base stops dead
+            self.v_mps = self.omega_radps = v_target = w_target = 0.0
         self.v_mps = _approach(self.v_mps, v_target, lim.accel_mps2, lim.decel_mps2, dt_s)
         self.omega_radps = _approach(
             self.omega_radps, w_target, lim.rot_accel_radps2, lim.rot_decel_radps2, dt_s

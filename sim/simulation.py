@@ -168,6 +168,15 @@ class Simulation:
         with self.lock:
             self.robot(robot_id).command_velocity(v_mps, omega_radps)
 
+    def press_estop_button(self, robot_id: str, pressed: bool = True) -> None:
+        """The robot's physical E-stop button: pressing it cuts motor power and disables the motors (SIP flag
+        bit 5 while pressed); after release the motors stay disabled until the client sends ENABLE 1."""
+        with self.lock:
+            robot = self.robot(robot_id)
+            robot.estop_pressed = pressed
+            if pressed:
+                robot.motors_enabled = False
+
     def is_free(self, x_m: float, y_m: float, robot_id: str | None = None) -> bool:
         """Whether a robot body (default radius 0.25 m) fits at (x, y) inside the outline and off all faces."""
         from schemas.prior_map import points_in_polygon

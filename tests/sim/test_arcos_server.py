@@ -423,3 +423,26 @@ def test_other_models_report_their_own_subclass_and_conversion_factors(model, di
     side_mm = (2.0 - 0.136) * 1000  # unit 0 looks left at the north wall, head-on
     last_0 = [s.sonar[0] for s in sips if 0 in s.sonar][-1]
     assert last_0 * range_conv == pytest.approx(side_mm, abs=2 * range_conv + 1)
+
+
+def test_the_estop_button_stops_the_robot_and_shows_in_the_sip_flags():
+    sim = Simulation(box_world(watchdog_ms=0), seed=0)
+    link = LockstepLink(sim)
+    link.handshake()
+    link.send(cmd_int(VEL, 300))
+    link.step(1.5)
+    assert not link.sips()[-1].flags & 0x20
+    sim.press_estop_button("r1")
+    link.step(0.5)
+    assert sim.robot("r1").v_mps == 0.0
+    assert link.sips()[-1].flags & 0x20
+    assert not link.sips()[-1].flags & 0x01, "motors disabled"
+    link.send(cmd_int(ENABLE, 1))  # refused while the button is down
+    link.step(0.5)
+    assert sim.robot("r1").v_mps == 0.0
+    sim.press_estop_button("r1", False)
+    link.step(0.5)
+    assert sim.robot("r1").v_mps == 0.0 and not link.sips()[-1].flags & 0x20, "released, still disabled"
+    link.send(cmd_int(ENABLE, 1))
+    link.step(1.5)
+    assert sim.robot("r1").v_mps > 0.25, "enabled again, the VEL set-point holds"
