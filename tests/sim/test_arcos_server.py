@@ -435,8 +435,8 @@ def test_the_estop_button_stops_the_robot_and_shows_in_the_sip_flags():
     sim.press_estop_button("r1")
     link.step(0.5)
     assert sim.robot("r1").v_mps == 0.0
-    assert link.sips()[-1].flags & 0x20
-    assert not link.sips()[-1].flags & 0x01, "motors disabled"
+    flags = link.sips()[-1].flags
+    assert flags & 0x20 and not flags & 0x01, "button flag set, motors disabled"
     link.send(cmd_int(ENABLE, 1))  # refused while the button is down
     link.step(0.5)
     assert sim.robot("r1").v_mps == 0.0
