@@ -1,0 +1,657 @@
+"""`intercept eval mission`: the whole intercept, measured against the simulator's ground truth.
+
+The same cores the services run (bridge protocol path, localizer, detector, mapping store, navigator) are
+wired to the lockstep simulator (see `stack.py`), far faster than real time. Phases, as in the published
+experiment:
+
+1. **Wander** (`--wander-minutes`): the robots explore; the localizer converges; each camera's table fills
+   from (detection, pose) pairs.
+2. **Targets** (`--targets N`): random reachable floor points that some camera sees are "clicked" at their
+   true pixel in that camera; each robot in turn intercepts its targets. A target succeeds when the robot's
+   body covers the clicked pixel in that camera's image (the published criterion), judged on the rendered
+   truth labels.
+
+Metrics (one JSON object with `--json`; a PNG report): localization convergence and tracking error; coverage
+over time; ground-click error of the published bucket method and of the default method; per target success,
+final distance to the true ground point and time against the shortest-path time at cruise speed; the
+detector's robot-pick rate; all per camera and per robot.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import tempfile
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from schemas.messages import EventKind, LookupRequest, Target, TargetSource
+from services.mapstore.core import CoreConfig, MapStore
+from services.mapstore.storage import SampleStore
+from services.navigator.planner import path_length_m, plan
+from sim.evaluation.stack import CameraStack, RobotStack, nearest_label_pixel, stamp_ns
+from sim.simulation import Simulation
+from sim.world import World, load_world
+
+TICK_S = 0.1  # one SIP period: sense, act
+PROBE_PERIOD_S = 2.0
+REFIT_PERIOD_S = 2.0
+COVERAGE_PERIOD_S = 15.0
+FLOOR_STEP_M = 0.1  # spacing of the ground points used to measure clicks and coverage
+
+
+@dataclass
+class TargetResult:
+    """One intercepted (or missed) target."""
+
+    robot_id: str
+    cam_id: str
+    pixel: tuple[float, float]
+    ground: tuple[float, float]
+    outcome: str  # reached, rejected, aborted, timeout
+    success: bool
+    final_dist_m: float
+    time_s: float
+    shortest_time_s: float
+    reason: str = ""
+
+
+@dataclass
+class Truth:
+    """Ground truth the harness keeps while running (never shown to the cores)."""
+
+    history: dict[str, deque] = field(default_factory=dict)
+    path: dict[str, list[tuple[float, float]]] = field(default_factory=dict)
+    track_err_m: dict[str, list[float]] = field(default_factory=dict)
+    heading_err_rad: dict[str, list[float]] = field(default_factory=dict)
+    picks: dict[str, list[int]] = field(default_factory=dict)  # per camera: [robot visible, picked right]
+    picks_with_person: dict[str, list[int]] = field(default_factory=dict)
+    coverage: dict[str, list[tuple[float, float]]] = field(default_factory=dict)  # (t_s, frac)
+
+
+class Mission:
+    """One run of the mission in one world with one seed."""
+
+    def __init__(
+        self,
+        world: World | str,
+        seed: int = 0,
+        profile: str = "default",
+        camera_fps: float = 5.0,
+        db_path: str | Path | None = None,
+        wander: str = "explore",
+    ) -> None:
+        self.world = world if isinstance(world, World) else load_world(world)
+        self.seed = seed
+        self.sim = Simulation(self.world, seed=seed)
+        self.prior = self.world.load_prior_map()
+        self.robots = {
+            spec.id: RobotStack(spec.id, spec.model, self.prior, profile, seed * 100 + i, wander=wander)
+            for i, spec in enumerate(self.world.robots)
+        }
+        robot_ids = tuple(self.robots)
+        self.cameras = {
+            c.id: CameraStack.build(c.id, robot_ids, fps=min(camera_fps, c.fps)) for c in self.world.cameras
+        }
+        if db_path is None:
+            self._tmp = tempfile.TemporaryDirectory(prefix="intercept-mission-")
+            db_path = Path(self._tmp.name) / "samples.db"
+        self.store = MapStore(SampleStore(db_path, synchronous="NORMAL"), CoreConfig())
+        self.truth = Truth()
+        for rid in self.robots:
+            self.truth.history[rid] = deque(maxlen=64)
+            self.truth.path[rid] = []
+            self.truth.track_err_m[rid] = []
+            self.truth.heading_err_rad[rid] = []
+        for cid in self.cameras:
+            self.truth.picks[cid] = [0, 0]
+            self.truth.picks_with_person[cid] = [0, 0]
+            self.truth.coverage[cid] = []
+        self.floor = {cid: self._visible_floor(cid) for cid in self.cameras}
+        self._next = {"probe": PROBE_PERIOD_S, "refit": REFIT_PERIOD_S, "coverage": 0.0}
+        self._robot_label = {rid: i + 1 for i, rid in enumerate(self.robots)}
+        self._newest_det_ns = 0
+
+    # ---------------------------------------------------------------------------------------- running
+    def tick(self) -> None:
+        """Advance one SIP period: physics, sensing, cameras, mapping, control."""
+        sim = self.sim
+        sim.step(TICK_S)
+        t = sim.t_s
+        for rid in self.robots:
+            x, y, th = sim.true_pose(rid)
+            self.truth.history[rid].append((t, x, y, th))
+            if (
+                not self.truth.path[rid]
+                or math.hypot(x - self.truth.path[rid][-1][0], y - self.truth.path[rid][-1][1]) > 0.05
+            ):
+                self.truth.path[rid].append((x, y))
+        poses = []
+        for rid, stack in self.robots.items():
+            for pose in stack.sense(sim):
+                poses.append(pose)
+                if pose.converged:
+                    tx, ty, tth = self._truth_at(rid, (pose.stamp_ns - stamp_ns(0.0)) / 1e9)
+                    self.truth.track_err_m[rid].append(math.hypot(pose.x_m - tx, pose.y_m - ty))
+                    self.truth.heading_err_rad[rid].append(
+                        abs(math.atan2(math.sin(pose.theta_rad - tth), math.cos(pose.theta_rad - tth)))
+                    )
+        messages: list = list(poses)
+        latest = {
+            rid: s.last_pose
+            for rid, s in self.robots.items()
+            if s.last_pose is not None and s.last_pose.converged
+        }
+        for cid, cam in self.cameras.items():
+            if not cam.due(t):
+                continue
+            for stack in self.robots.values():
+                if stack.last_odom is not None:
+                    cam.detector.on_odometry(stack.last_odom)
+            render, det = cam.frame(sim, self.store, latest)
+            self._score_pick(cid, render.labels, det)
+            messages.append(det)
+            self._newest_det_ns = max(self._newest_det_ns, det.stamp_ns)
+        if messages:
+            self.store.ingest(messages)
+        for stack in self.robots.values():
+            stack.act(sim, t)
+        if t >= self._next["probe"]:
+            self._next["probe"] += PROBE_PERIOD_S
+            for stack in self.robots.values():
+                stack.probe_tables(self.store, sorted(self.store.tables), t)
+        if t >= self._next["refit"]:
+            self._next["refit"] += REFIT_PERIOD_S
+            self.store.flush_older_than(self._newest_det_ns - 1_000_000_000)
+            self.store.refit_due()
+        if t >= self._next["coverage"]:
+            self._next["coverage"] += COVERAGE_PERIOD_S
+            for cid in self.cameras:
+                self.truth.coverage[cid].append((t, self.click_errors(cid, "default")["coverage_frac"]))
+
+    def run_for(self, seconds: float, progress: Progress | None = None) -> None:
+        """Tick for `seconds` of sim time."""
+        end = self.sim.t_s + seconds
+        while self.sim.t_s < end - 1e-9:
+            self.tick()
+            if progress:
+                progress.update(self.sim.t_s)
+
+    # ---------------------------------------------------------------------------------------- targets
+    def pick_targets(
+        self, n: int, rng: np.random.Generator
+    ) -> list[tuple[str, tuple[float, float], tuple[float, float]]]:
+        """`n` random reachable floor points some camera sees: (camera, true pixel, ground point)."""
+        chosen = []
+        any_nav = next(iter(self.robots.values())).navigator
+        cams = list(self.cameras)
+        tries = 0
+        while len(chosen) < n and tries < 200 * max(n, 1):
+            tries += 1
+            cid = cams[int(rng.integers(len(cams)))]
+            floor_px, floor_xy = self.floor[cid]
+            if len(floor_xy) == 0:
+                continue
+            k = int(rng.integers(len(floor_xy)))
+            xy = (float(floor_xy[k, 0]), float(floor_xy[k, 1]))
+            if not self.sim.is_free(*xy) or not any_nav.grid.is_traversable(np.array([xy]))[0]:
+                continue
+            chosen.append((cid, (float(floor_px[k, 0]), float(floor_px[k, 1])), xy))
+        return chosen
+
+    def intercept(
+        self,
+        robot_id: str,
+        cam_id: str,
+        pixel: tuple[float, float],
+        ground: tuple[float, float],
+        timeout_s: float,
+        index: int,
+    ) -> TargetResult:
+        """Click `pixel` in `cam_id` for `robot_id` and run until the goal ends or `timeout_s` passes."""
+        stack = self.robots[robot_id]
+        sx, sy, _ = self.sim.true_pose(robot_id)
+        shortest = plan(stack.navigator.grid, (sx, sy), ground)
+        cruise = stack.model.cruise_vel_mps
+        shortest_s = (
+            path_length_m(shortest) if shortest else math.hypot(ground[0] - sx, ground[1] - sy)
+        ) / cruise
+        target = Target(
+            stamp_ns=stamp_ns(self.sim.t_s),
+            target_id=f"t{index}",
+            cam_id=cam_id,
+            pixel=pixel,
+            source=TargetSource.CLI,
+            robot_id=robot_id,
+        )
+        stack.events.clear()
+        stack.target(target, self.store)
+        t0 = self.sim.t_s
+        outcome, reason = "timeout", f"not reached within {timeout_s:.0f} s"
+        while self.sim.t_s - t0 < timeout_s:
+            ended = [e for e in stack.events if e.target_id == target.target_id and e.kind in _FINAL]
+            if ended:
+                outcome, reason = _FINAL[ended[0].kind], ended[0].text
+                break
+            self.tick()
+        elapsed = self.sim.t_s - t0
+        x, y, _ = self.sim.true_pose(robot_id)
+        render = self.sim.render(cam_id)
+        u, v = int(round(pixel[0])), int(round(pixel[1]))
+        covered = bool(render.labels[v, u] == self._robot_label[robot_id])
+        return TargetResult(
+            robot_id=robot_id,
+            cam_id=cam_id,
+            pixel=pixel,
+            ground=ground,
+            outcome=outcome,
+            success=covered,
+            final_dist_m=math.hypot(x - ground[0], y - ground[1]),
+            time_s=elapsed,
+            shortest_time_s=shortest_s,
+            reason=reason,
+        )
+
+    # ---------------------------------------------------------------------------------------- measuring
+    def _visible_floor(self, cam_id: str) -> tuple[np.ndarray, np.ndarray]:
+        """Ground points on free floor (grid of FLOOR_STEP_M) this camera sees, and their true pixels."""
+        x0, y0, x1, y1 = self.prior.bounds()
+        gx, gy = np.meshgrid(
+            np.arange(x0 + FLOOR_STEP_M / 2, x1, FLOOR_STEP_M),
+            np.arange(y0 + FLOOR_STEP_M / 2, y1, FLOOR_STEP_M),
+        )
+        xy = np.column_stack([gx.ravel(), gy.ravel()])
+        xy = xy[self.prior.is_free(xy)]
+        renderer = self.sim.renderer(cam_id)
+        px = renderer.ground_to_pixel(xy)
+        ok = np.isfinite(px).all(axis=1) & renderer.ground_visible(xy)
+        spec = next(c for c in self.world.cameras if c.id == cam_id)
+        ok &= (px[:, 0] >= 2) & (px[:, 0] <= spec.width - 3) & (px[:, 1] >= 2) & (px[:, 1] <= spec.height - 3)
+        return px[ok], xy[ok]
+
+    def click_errors(self, cam_id: str, method: str) -> dict:
+        """Ask the table for every visible floor pixel: the error of the answers and the share answered."""
+        px, xy = self.floor[cam_id]
+        errors = []
+        for (u, v), (gx, gy) in zip(px, xy, strict=True):
+            reply = self.store.lookup(
+                LookupRequest(
+                    stamp_ns=stamp_ns(self.sim.t_s),
+                    cam_id=cam_id,
+                    direction="pixel_to_ground",
+                    point=(float(u), float(v)),
+                    method=method,
+                )
+            )
+            if reply.known and reply.point is not None:
+                errors.append(math.hypot(reply.point[0] - gx, reply.point[1] - gy))
+            else:
+                errors.append(math.nan)
+        err = np.asarray(errors)
+        known = err[np.isfinite(err)]
+        return {
+            "coverage_frac": float(len(known) / len(err)) if len(err) else 0.0,
+            "click_err_m_median": _q(known, 50),
+            "click_err_m_p95": _q(known, 95),
+            "errors": err,
+        }
+
+    def _truth_at(self, robot_id: str, t_s: float) -> tuple[float, float, float]:
+        best = min(self.truth.history[robot_id], key=lambda h: abs(h[0] - t_s))
+        return best[1], best[2], best[3]
+
+    def _score_pick(self, cam_id: str, labels: np.ndarray, det) -> None:  # noqa: ANN001 - Detections
+        """Did the detector pick the robot, in frames where the robot is clearly visible?"""
+        for rid, label in self._robot_label.items():
+            if np.count_nonzero(labels == label) < 150:
+                continue
+            right = det.robot is not None and nearest_label_pixel(labels, label, det.robot.contact) <= 4.0
+            person = bool(np.count_nonzero(labels >= 100) >= 150)
+            self.truth.picks[cam_id][0] += 1
+            self.truth.picks[cam_id][1] += int(right)
+            if person:
+                self.truth.picks_with_person[cam_id][0] += 1
+                self.truth.picks_with_person[cam_id][1] += int(right)
+            _ = rid
+
+
+_FINAL = {
+    EventKind.GOAL_REACHED: "reached",
+    EventKind.GOAL_REJECTED: "rejected",
+    EventKind.GOAL_ABORTED: "aborted",
+}
+
+
+def _q(values: np.ndarray | list[float], q: float) -> float | None:
+    arr = np.asarray(values, dtype=np.float64)
+    arr = arr[np.isfinite(arr)]
+    return None if len(arr) == 0 else round(float(np.percentile(arr, q)), 4)
+
+
+class Progress:
+    """A one-line progress bar on stderr (sim seconds done of the total)."""
+
+    def __init__(self, total_s: float, label: str, enabled: bool = True):
+        self.total_s, self.label, self.enabled = max(total_s, 1e-9), label, enabled and sys.stderr.isatty()
+        self._last = 0.0
+        self._t0 = time.monotonic()
+
+    def update(self, done_s: float) -> None:
+        now = time.monotonic()
+        if not self.enabled or now - self._last < 0.2:
+            return
+        self._last = now
+        frac = min(1.0, done_s / self.total_s)
+        bar = "#" * int(frac * 30)
+        sys.stderr.write(
+            f"\r{self.label} [{bar:<30}] {frac * 100:5.1f}%  sim {done_s:6.0f} s  wall {now - self._t0:5.0f} s"
+        )
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+# -------------------------------------------------------------------------------------------- one run
+
+
+def run_mission(
+    world: str,
+    seed: int,
+    wander_minutes: float,
+    targets: int,
+    profile: str = "default",
+    camera_fps: float = 5.0,
+    target_timeout_s: float = 120.0,
+    progress: bool = True,
+    report: Path | None = None,
+) -> dict:
+    """Wander, then intercept `targets` targets; the metrics as a dict."""
+    wall0 = time.monotonic()
+    mission = Mission(world, seed=seed, profile=profile, camera_fps=camera_fps)
+    bar = Progress(wander_minutes * 60, f"{mission.world.name} seed {seed} wander", progress)
+    mission.run_for(wander_minutes * 60, bar)
+    bar.close()
+    clicks = {
+        cid: {
+            "default": mission.click_errors(cid, "default"),
+            "buckets": mission.click_errors(cid, "buckets"),
+        }
+        for cid in mission.cameras
+    }
+    rng = np.random.default_rng(seed + 12345)
+    results: list[TargetResult] = []
+    robot_ids = list(mission.robots)
+    picked = mission.pick_targets(targets, rng)
+    for i, (cid, pixel, ground) in enumerate(picked):
+        rid = robot_ids[i % len(robot_ids)]
+        results.append(mission.intercept(rid, cid, pixel, ground, target_timeout_s, i))
+        if progress and sys.stderr.isatty():
+            ok = sum(r.success for r in results)
+            sys.stderr.write(
+                f"\r{mission.world.name} seed {seed} targets {i + 1}/{len(picked)} ({ok} covered)   "
+            )
+    if progress and sys.stderr.isatty():
+        sys.stderr.write("\n")
+    wall_s = time.monotonic() - wall0
+    out = summarize(mission, clicks, results, wall_s)
+    if report is not None:
+        write_report(mission, clicks, results, report)
+        out["report"] = str(report)
+    return out
+
+
+def summarize(mission: Mission, clicks: dict, results: list[TargetResult], wall_s: float) -> dict:
+    """The run's metrics: overall figures plus per camera and per robot."""
+    sim_s = mission.sim.t_s
+    succ = [r.success for r in results]
+    dists = [r.final_dist_m for r in results if r.outcome != "rejected"]
+    ratios = [
+        r.time_s / r.shortest_time_s for r in results if r.outcome == "reached" and r.shortest_time_s > 0
+    ]
+    per_camera = {}
+    for cid, c in clicks.items():
+        picks, both = mission.truth.picks[cid], mission.truth.picks_with_person[cid]
+        per_camera[cid] = {
+            "coverage_frac": round(c["default"]["coverage_frac"], 4),
+            "click_err_m_median": c["default"]["click_err_m_median"],
+            "click_err_m_p95": c["default"]["click_err_m_p95"],
+            "click_err_buckets_m_median": c["buckets"]["click_err_m_median"],
+            "click_err_buckets_m_p95": c["buckets"]["click_err_m_p95"],
+            "coverage_buckets_frac": round(c["buckets"]["coverage_frac"], 4),
+            "samples": mission.store.tables[cid].samples if cid in mission.store.tables else 0,
+            "robot_pick_rate": round(picks[1] / picks[0], 4) if picks[0] else None,
+            "robot_pick_rate_with_person": round(both[1] / both[0], 4) if both[0] else None,
+            "frames_robot_visible": picks[0],
+            "coverage_over_time": [(round(t, 1), round(f, 4)) for t, f in mission.truth.coverage[cid]],
+            "targets": sum(r.cam_id == cid for r in results),
+            "success_frac": _frac([r.success for r in results if r.cam_id == cid]),
+        }
+    per_robot = {}
+    for rid, stack in mission.robots.items():
+        mine = [r for r in results if r.robot_id == rid]
+        per_robot[rid] = {
+            "converged_at_s": stack.converged_at_s,
+            "track_err_m_median": _q(mission.truth.track_err_m[rid], 50),
+            "track_err_m_p95": _q(mission.truth.track_err_m[rid], 95),
+            "heading_err_deg_median": _q(np.degrees(mission.truth.heading_err_rad[rid]), 50),
+            "stall_events": stack.navigator.stall_count,
+            "explored_frac": round(stack.navigator.explored_frac(), 4),
+            "targets": len(mine),
+            "success_frac": _frac([r.success for r in mine]),
+            "outcomes": {
+                o: sum(r.outcome == o for r in mine) for o in ("reached", "rejected", "aborted", "timeout")
+            },
+        }
+    all_clicks = [c["default"]["errors"] for c in clicks.values()]
+    all_buckets = [c["buckets"]["errors"] for c in clicks.values()]
+    cat = np.concatenate(all_clicks) if all_clicks else np.array([])
+    cat_b = np.concatenate(all_buckets) if all_buckets else np.array([])
+    return {
+        "world": mission.world.name,
+        "seed": mission.seed,
+        "targets": len(results),
+        "success_frac": _frac(succ),
+        "final_dist_m_median": _q(dists, 50),
+        "final_dist_m_p95": _q(dists, 95),
+        "time_ratio_median": _q(ratios, 50),
+        "coverage_frac": round(float(np.mean(np.isfinite(cat))), 4) if len(cat) else 0.0,
+        "click_err_m_median": _q(cat, 50),
+        "click_err_m_p95": _q(cat, 95),
+        "click_err_buckets_m_median": _q(cat_b, 50),
+        "click_err_buckets_m_p95": _q(cat_b, 95),
+        "wall_s": round(wall_s, 2),
+        "sim_s": round(sim_s, 1),
+        "sim_over_wall": round(sim_s / wall_s, 2) if wall_s > 0 else None,
+        "per_camera": per_camera,
+        "per_robot": per_robot,
+        "target_results": [
+            {
+                "robot": r.robot_id,
+                "cam": r.cam_id,
+                "outcome": r.outcome,
+                "success": r.success,
+                "final_dist_m": round(r.final_dist_m, 3),
+                "time_s": round(r.time_s, 1),
+                "shortest_time_s": round(r.shortest_time_s, 1),
+                "reason": r.reason[:160],
+            }
+            for r in results
+        ],
+    }
+
+
+def _frac(flags: list[bool]) -> float | None:
+    return round(sum(flags) / len(flags), 4) if flags else None
+
+
+# -------------------------------------------------------------------------------------------- report
+
+
+def write_report(mission: Mission, clicks: dict, results: list[TargetResult], path: Path) -> None:
+    """A PNG: coverage over time, click-error map per camera, robot paths and targets on the map."""
+    panels = [_coverage_plot(mission)]
+    for cid in mission.cameras:
+        panels.append(_error_map(mission, cid, clicks[cid]["default"]["errors"]))
+    panels.append(_map_panel(mission, results))
+    h = max(p.shape[0] for p in panels)
+    panels = [
+        cv2.copyMakeBorder(p, 0, h - p.shape[0], 0, 10, cv2.BORDER_CONSTANT, value=(255, 255, 255))
+        for p in panels
+    ]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), np.hstack(panels))
+
+
+def _coverage_plot(mission: Mission, w: int = 420, h: int = 320) -> np.ndarray:
+    img = np.full((h, w, 3), 255, np.uint8)
+    cv2.putText(
+        img, "coverage of visible floor vs sim time", (10, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1
+    )
+    x0, y0, x1, y1 = 40, 40, w - 20, h - 40
+    cv2.rectangle(img, (x0, y0), (x1, y1), (0, 0, 0), 1)
+    t_max = max(mission.sim.t_s, 1.0)
+    colors = [(200, 100, 0), (0, 150, 0), (0, 0, 200), (150, 0, 150)]
+    for i, (cid, series) in enumerate(mission.truth.coverage.items()):
+        pts = [(int(x0 + (t / t_max) * (x1 - x0)), int(y1 - f * (y1 - y0))) for t, f in series]
+        if len(pts) > 1:
+            cv2.polylines(img, [np.array(pts, np.int32)], False, colors[i % 4], 2)
+        cv2.putText(img, cid, (x0 + 5, y0 + 15 + 15 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.45, colors[i % 4], 1)
+    cv2.putText(img, f"0 .. {t_max:.0f} s", (x0, h - 15), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1)
+    cv2.putText(img, "1.0", (5, y0 + 5), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1)
+    return img
+
+
+def _error_map(mission: Mission, cam_id: str, errors: np.ndarray) -> np.ndarray:
+    render = mission.sim.render(cam_id)
+    img = (render.image_bgr * 0.6).astype(np.uint8)
+    px, _ = mission.floor[cam_id]
+    for (u, v), e in zip(px, errors, strict=True):
+        if not np.isfinite(e):
+            color = (80, 80, 80)
+        else:
+            f = min(1.0, e / 0.15)  # green at 0, red at >= 15 cm
+            color = (0, int(255 * (1 - f)), int(255 * f))
+        cv2.circle(img, (int(u), int(v)), 2, color, -1)
+    cv2.putText(
+        img,
+        f"{cam_id}: click error (green 0 .. red 15 cm, grey unknown)",
+        (8, 18),
+        cv2.FONT_HERSHEY_SIMPLEX,
+        0.5,
+        (255, 255, 255),
+        1,
+    )
+    return img
+
+
+def _map_panel(mission: Mission, results: list[TargetResult], scale: int = 60) -> np.ndarray:
+    x0, y0, x1, y1 = mission.prior.bounds()
+    w, h = int((x1 - x0) * scale) + 20, int((y1 - y0) * scale) + 40
+    img = np.full((h, w, 3), 255, np.uint8)
+
+    def p(x: float, y: float) -> tuple[int, int]:
+        return int(10 + (x - x0) * scale), int(h - 10 - (y - y0) * scale)
+
+    for ax, ay, bx, by in mission.prior.segments():
+        cv2.line(img, p(ax, ay), p(bx, by), (0, 0, 0), 2)
+    colors = [(200, 100, 0), (0, 120, 200)]
+    for i, (_rid, path) in enumerate(mission.truth.path.items()):
+        if len(path) > 1:
+            cv2.polylines(img, [np.array([p(x, y) for x, y in path], np.int32)], False, colors[i % 2], 1)
+    for r in results:
+        cv2.circle(img, p(*r.ground), 5, (0, 170, 0) if r.success else (0, 0, 220), 2)
+    cv2.putText(
+        img,
+        "robot paths; targets (green covered, red missed)",
+        (10, 20),
+        cv2.FONT_HERSHEY_SIMPLEX,
+        0.45,
+        (0, 0, 0),
+        1,
+    )
+    return img
+
+
+# -------------------------------------------------------------------------------------------- CLI
+
+
+def main(argv: list[str]) -> int:
+    """`intercept eval mission --world W [--seed S | --seeds N] [--wander-minutes M] [--targets N] [--json]`."""
+    p = argparse.ArgumentParser(
+        prog="intercept eval mission",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--world", default="paper", help="shipped world name or any world file (default paper)")
+    p.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
+    p.add_argument("--seeds", type=int, default=1, help="number of seeds: seed, seed+1, ... (default 1)")
+    p.add_argument("--wander-minutes", type=float, default=5.0, help="sim minutes of wander (default 5)")
+    p.add_argument("--targets", type=int, default=30, help="targets after the wander (default 30)")
+    p.add_argument("--profile", default="default", help="localizer profile (default, paper)")
+    p.add_argument(
+        "--camera-fps", type=float, default=5.0, help="frames per second each camera feeds the detector"
+    )
+    p.add_argument("--target-timeout-s", type=float, default=120.0, help="sim seconds allowed per target")
+    p.add_argument(
+        "--report",
+        type=Path,
+        default=None,
+        help="PNG report path (default reports/mission-<world>-s<seed>.png)",
+    )
+    p.add_argument("--no-report", action="store_true", help="write no PNG")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    args = p.parse_args(argv)
+    runs = []
+    for seed in range(args.seed, args.seed + args.seeds):
+        world_name = Path(args.world).stem if Path(args.world).suffix else args.world
+        report = (
+            None if args.no_report else (args.report or Path("reports") / f"mission-{world_name}-s{seed}.png")
+        )
+        runs.append(
+            run_mission(
+                args.world,
+                seed,
+                args.wander_minutes,
+                args.targets,
+                args.profile,
+                args.camera_fps,
+                args.target_timeout_s,
+                report=report,
+            )
+        )
+    out = runs[0] if len(runs) == 1 else aggregate(runs)
+    print(json.dumps(out) if args.json else json.dumps(out, indent=2))
+    return 0
+
+
+def aggregate(runs: list[dict]) -> dict:
+    """Several seeds: the headline figures pooled over runs, and each run's own."""
+    succ = [t["success"] for r in runs for t in r["target_results"]]
+    dists = [t["final_dist_m"] for r in runs for t in r["target_results"] if t["outcome"] != "rejected"]
+    return {
+        "world": runs[0]["world"],
+        "seeds": [r["seed"] for r in runs],
+        "targets": len(succ),
+        "success_frac": _frac(succ),
+        "final_dist_m_median": _q(dists, 50),
+        "final_dist_m_p95": _q(dists, 95),
+        "coverage_frac": round(float(np.mean([r["coverage_frac"] for r in runs])), 4),
+        "click_err_m_median": _q(
+            [r["click_err_m_median"] for r in runs if r["click_err_m_median"] is not None], 50
+        ),
+        "click_err_buckets_m_median": _q(
+            [r["click_err_buckets_m_median"] for r in runs if r["click_err_buckets_m_median"] is not None], 50
+        ),
+        "wall_s": round(sum(r["wall_s"] for r in runs), 2),
+        "sim_s": round(sum(r["sim_s"] for r in runs), 1),
+        "runs": runs,
+    }

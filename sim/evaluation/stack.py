@@ -1,0 +1,197 @@
+"""The services' cores wired to a lockstep simulation, exactly as the bus would wire them.
+
+A robot's stack is its bridge (the ARCOS protocol path: the simulator's SIP bytes, parsed and integrated by
+the bridge's own parser, decoder and odometry integrator), its localizer and its navigator. A camera's
+stack is the simulator's renderer feeding the detector core. The mapping store core is shared. Messages
+carry sim-time stamps; nothing here reads a clock.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from schemas.messages import (
+    Detections,
+    LookupReply,
+    LookupRequest,
+    Odometry,
+    PoseEstimate,
+    Target,
+)
+from schemas.prior_map import PriorMap
+from schemas.robot_model import RobotModel, robot_model
+from services.bridge.arcos import PacketParser
+from services.bridge.core import (
+    OdometryIntegrator,
+    clamp_velocity,
+    odometry_message,
+    sonar_message,
+    velocity_limits,
+)
+from services.bridge.sip import SipDecoder
+from services.detector.core import DetectorConfig, DetectorCore
+from services.localizer.localizer import Localizer
+from services.localizer.particle_filter import profile_config
+from services.mapstore.core import MapStore
+from services.navigator.core import NavEvent, NavigatorConfig, NavigatorCore, StepResult
+from sim.arcos_packets import encode_sip
+from sim.robot import SipSnapshot
+from sim.simulation import Simulation
+
+#: Sim time 0 is this stamp (any fixed origin works; cores only look at differences).
+EPOCH_NS = 1_000_000_000
+
+
+def stamp_ns(t_s: float) -> int:
+    """The bus stamp of sim time `t_s`."""
+    return EPOCH_NS + int(round(t_s * 1e9))
+
+
+class RobotStack:
+    """One robot: bridge protocol path, localizer and navigator."""
+
+    def __init__(
+        self,
+        robot_id: str,
+        model_name: str,
+        prior_map: PriorMap,
+        profile: str,
+        seed: int,
+        wander: str = "explore",
+        cache_dir: str | None = None,
+    ) -> None:
+        self.robot_id = robot_id
+        self.model: RobotModel = robot_model(model_name)
+        self.parser = PacketParser()
+        self.decoder = SipDecoder(self.model)
+        self.integrator = OdometryIntegrator(self.model)
+        self.limits = velocity_limits(self.model, 1.0, math.radians(100))  # the bridge's default limits
+        self.localizer = Localizer(
+            prior_map, self.model, profile_config(profile), robot_id, seed=seed, cache_dir=cache_dir
+        )
+        self.navigator = NavigatorCore(
+            prior_map,
+            self.model,
+            NavigatorConfig(robot_id=robot_id, wander=wander, seed=seed),  # type: ignore[arg-type]
+        )
+        self.seq = -1
+        self.last_pose: PoseEstimate | None = None
+        self.last_odom: Odometry | None = None
+        self.events: list[NavEvent] = []
+        self.converged_at_s: float | None = None
+
+    def sense(self, sim: Simulation) -> list[PoseEstimate]:
+        """Take the robot's new SIPs through the protocol path into the localizer and navigator."""
+        poses = []
+        for snap in sim.snapshots_since(self.robot_id, self.seq):
+            self.seq = snap.seq
+            stamp = stamp_ns(snap.t_s)
+            for packet in self.parser.feed(_sip_bytes(self.model, snap), stamp):
+                sip = self.decoder.decode(packet.data)
+                pose = self.integrator.update(sip)
+                odom = odometry_message(self.robot_id, stamp, pose, sip)
+                self.last_odom = odom
+                self.localizer.on_odometry(odom)
+                self.navigator.on_odom(odom)
+                sonar = sonar_message(self.robot_id, stamp, sip, self.model.sonar_max_range_m)
+                if sonar is None:
+                    continue
+                self.navigator.on_sonar(sonar)
+                estimate, _notices = self.localizer.on_sonar(sonar)
+                if estimate is not None:
+                    self.last_pose = estimate
+                    self.navigator.on_pose(estimate)
+                    if estimate.converged and self.converged_at_s is None:
+                        self.converged_at_s = snap.t_s
+                    poses.append(estimate)
+        return poses
+
+    def act(self, sim: Simulation, t_s: float) -> StepResult:
+        """One navigator step; its command goes to the robot clamped as the bridge clamps it."""
+        result = self.navigator.step(stamp_ns(t_s))
+        v, w = clamp_velocity(result.command.v_mps, result.command.omega_radps, self.limits)
+        sim.set_command(self.robot_id, v, w)
+        self.events.extend(result.events)
+        return result
+
+    def target(self, target: Target, store: MapStore) -> None:
+        """Hand a target to the navigator; answer its lookup from the mapping store."""
+        request = self.navigator.on_target(target)
+        if request is not None:
+            self.navigator.on_lookup_reply(target, store.lookup(request))
+
+    def probe_tables(self, store: MapStore, cams: list[str], t_s: float, n: int = 4) -> None:
+        """Ask the cameras' tables about visited ground points (what the adapter does every few seconds)."""
+        for xy in self.navigator.table_probes(n):
+            for cam in cams:
+                req = LookupRequest(stamp_ns=stamp_ns(t_s), cam_id=cam, direction="ground_to_pixel", point=xy)
+                self.navigator.on_table_answer(xy, store.lookup(req).known)
+
+
+def _sip_bytes(model: RobotModel, snap: SipSnapshot) -> bytes:
+    return encode_sip(
+        model,
+        snap.odom_x_m,
+        snap.odom_y_m,
+        snap.odom_theta_rad,
+        snap.left_mps,
+        snap.right_mps,
+        snap.omega_radps,
+        snap.left_stall,
+        snap.right_stall,
+        snap.motors_enabled,
+        snap.sonar_enabled,
+        snap.estop_pressed,
+        snap.battery_v,
+        [(r.index, r.range_m) for r in snap.sonar],
+    )
+
+
+@dataclass
+class CameraStack:
+    """One camera: the simulator's renderer feeding the detector core."""
+
+    cam_id: str
+    detector: DetectorCore
+    period_s: float
+    next_t_s: float = 0.0
+    seq: int = 0
+    last: Detections | None = None
+
+    @classmethod
+    def build(cls, cam_id: str, robot_ids: tuple[str, ...], fps: float) -> CameraStack:
+        """A camera's detector configured as the service's defaults configure it."""
+        return cls(cam_id, DetectorCore(DetectorConfig(cam_id=cam_id, robot_ids=robot_ids)), 1.0 / fps)
+
+    def due(self, t_s: float) -> bool:
+        """Whether a frame is due at sim time `t_s`."""
+        return t_s + 1e-9 >= self.next_t_s
+
+    def frame(self, sim: Simulation, store: MapStore, poses: dict[str, PoseEstimate]):  # noqa: ANN201
+        """Render, detect (with the mapping store's predicted robot pixels); the render and the detections."""
+        self.next_t_s += self.period_s
+        render = sim.render(self.cam_id)
+        stamp = stamp_ns(sim.t_s)
+        predictions = {}
+        for rid, pose in poses.items():
+            req = LookupRequest(
+                stamp_ns=stamp, cam_id=self.cam_id, direction="ground_to_pixel", point=(pose.x_m, pose.y_m)
+            )
+            reply: LookupReply = store.lookup(req)
+            if reply.known and reply.point is not None:
+                predictions[rid] = (reply.point, float(reply.uncertainty or 20.0))
+        result = self.detector.step(render.image_bgr, stamp, self.seq, predictions)
+        self.seq += 1
+        self.last = result.detections
+        return render, result.detections
+
+
+def nearest_label_pixel(labels: np.ndarray, label: int, near: tuple[float, float]) -> float:
+    """Distance (px) from `near` to the closest pixel carrying `label` (inf if none)."""
+    vs, us = np.nonzero(labels == label)
+    if len(us) == 0:
+        return math.inf
+    return float(np.min(np.hypot(us - near[0], vs - near[1])))
