@@ -53,6 +53,17 @@ def recording_span_ns(files: Iterable[Path]) -> tuple[int, int]:
     return first, last
 
 
+def recorded_keys(files: Iterable[Path]) -> list[str]:
+    """The keys of the recordings' bus channels (views excluded), sorted."""
+    keys: set[str] = set()
+    for path in files:
+        with open(path, "rb") as f:
+            summary = make_reader(f).get_summary()
+        if summary is not None:
+            keys.update(c.topic for c in summary.channels.values() if c.metadata.get(ROLE) == "bus")
+    return sorted(keys)
+
+
 def _read_file(path: Path, order: int, start_ns: int | None, end_ns: int | None) -> Iterator[tuple]:
     with open(path, "rb") as f:
         reader = make_reader(f)
@@ -63,7 +74,9 @@ def _read_file(path: Path, order: int, start_ns: int | None, end_ns: int | None)
             if not topics:
                 return
         for n, (_schema, channel, msg) in enumerate(
-            reader.iter_messages(topics=topics, log_time_order=True, start_time=start_ns, end_time=end_ns)
+            reader.iter_messages(
+                topics=topics, log_time_order=True, starting_at=start_ns, ending_before=end_ns
+            )
         ):
             if channel.metadata.get(ROLE) != "bus":
                 continue

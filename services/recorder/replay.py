@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import queue
 import signal
 import sys
 import threading
@@ -29,12 +30,20 @@ from services.recorder.playback import (
     due_offset_ns,
     parse_remap,
     read_tape,
+    recorded_keys,
     recording_span_ns,
 )
 from services.runtime import Bus, BusConfig
 
 PROGRESS_PERIOD_S = 0.2
 LINGER_S = 0.3
+PREFILL_TIMEOUT_S = 10.0
+#: The first message goes out this long after the read-ahead is full, with nothing else running.
+LEAD_NS = 50_000_000
+WARM_UP_BYTES = 32_000
+WARM_UP_PERIOD_NS = 5_000_000
+#: The sending thread waits at most this long for the GIL while the reader parses (Python's default: 5 ms).
+SWITCH_INTERVAL_S = 0.0005
 
 
 def _publish_options(keys: Keys, key: str) -> dict:
@@ -59,19 +68,76 @@ class _Publishers:
         self.bus = bus
         self._pubs: dict[str, zenoh.Publisher] = {}
 
-    def put(self, key: str, payload: bytes) -> None:
+    def declare(self, key: str) -> zenoh.Publisher:
+        """The publisher of a key, declared now if it is new."""
         pub = self._pubs.get(key)
         if pub is None:
-            pub = self._pubs[key] = self.bus.session.declare_publisher(
-                key, **_publish_options(self.bus.keys, key)
-            )
-        pub.put(payload)
+            options = _publish_options(self.bus.keys, key)
+            pub = self._pubs[key] = self.bus.session.declare_publisher(key, **options)
+        return pub
+
+    def warm_up(self, until_ns: int) -> None:
+        """Keep the link to the router busy until `until_ns` (perf counter) on a key outside the bus prefix,
+        so the first real message does not pay for waking an idle link (measured: ~10 ms at start)."""
+        warm = self.bus.session.declare_publisher(Keys(f"{self.bus.keys.prefix}-replay").bench("warmup"))
+        filler = bytes(WARM_UP_BYTES)
+        while time.perf_counter_ns() < until_ns - WARM_UP_PERIOD_NS:
+            warm.put(filler)
+            time.sleep(WARM_UP_PERIOD_NS / 1e9)
+        warm.undeclare()
+
+    def put(self, key: str, payload: bytes) -> None:
+        """Send a payload as it is."""
+        self.declare(key).put(payload)
 
     def close(self) -> None:
         for pub in self._pubs.values():
             with contextlib.suppress(Exception):
                 pub.undeclare()
         self._pubs.clear()
+
+
+class _Prefetch:
+    """Reads the tape on its own thread, a bounded distance ahead, so decompressing a chunk never delays a send."""
+
+    _END = object()
+
+    def __init__(self, tape, depth: int = 4096):  # noqa: ANN001 - iterator of TapeMessage
+        self._queue: queue.Queue = queue.Queue(depth)
+        self._tape = tape
+        self._stop = threading.Event()
+        self.error: BaseException | None = None
+        self._filled = threading.Event()
+        threading.Thread(target=self._fill, name="replay-reader", daemon=True).start()
+
+    def wait_filled(self, timeout_s: float) -> None:
+        """Wait until the read-ahead is full (or the tape is read): reading then competes less with sending."""
+        self._filled.wait(timeout_s)
+
+    def _fill(self) -> None:
+        try:
+            for message in self._tape:
+                while not self._stop.is_set():
+                    try:
+                        self._queue.put(message, timeout=0.1)
+                        break
+                    except queue.Full:
+                        self._filled.set()
+                if self._stop.is_set():
+                    return
+        except BaseException as exc:  # noqa: BLE001 - reported by the consumer
+            self.error = exc
+        self._filled.set()
+        self._queue.put(self._END)
+
+    def __iter__(self):  # noqa: ANN204
+        while (item := self._queue.get()) is not self._END:
+            yield item
+        if self.error is not None:
+            raise self.error
+
+    def close(self) -> None:
+        self._stop.set()
 
 
 class _Progress:
@@ -152,6 +218,7 @@ def main(argv: list[str]) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     publishers = _Publishers(bus)
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     progress = _Progress((window_last - window_first) / 1e9 / args.rate, enabled=not args.no_progress)
     sent: Counter = Counter()
     dropped: Counter = Counter()
@@ -159,12 +226,17 @@ def main(argv: list[str]) -> int:
     loops = 0
     started = time.monotonic()
     try:
+        for key in recorded_keys(args.files):
+            if keys_filter(key):
+                publishers.declare(remap.key(key))  # before the clock starts: a first put must not be late
         stop.wait(max(0.0, args.settle_s))
         while not stop.is_set():
             loops += 1
-            t0 = time.perf_counter_ns()
-            tape = read_tape(args.files, start_ns, end_ns)
-            for message in _selected(tape, keys_filter):
+            tape = _Prefetch(_selected(read_tape(args.files, start_ns, end_ns), keys_filter))
+            tape.wait_filled(PREFILL_TIMEOUT_S)
+            t0 = time.perf_counter_ns() + LEAD_NS
+            publishers.warm_up(t0)
+            for message in tape:
                 due = t0 + due_offset_ns(message.log_ns, window_first, args.rate)
                 while (wait_ns := due - time.perf_counter_ns()) > 0 and not stop.is_set():
                     time.sleep(min(wait_ns / 1e9, 0.1))
@@ -175,6 +247,7 @@ def main(argv: list[str]) -> int:
                 if _send(publishers, remap, message, dropped):
                     sent[message.key] += 1
                 progress.show((time.perf_counter_ns() - t0) / 1e9, sum(sent.values()), loops)
+            tape.close()
             if not args.loop:
                 break
         progress.show(progress.total_s, sum(sent.values()), loops, force=True)
