@@ -321,3 +321,22 @@ def test_a_second_renderer_of_the_same_camera_reuses_the_static_scene(world: Wor
     )
     other_seed = CameraRenderer(world, world.cameras[0], seed=2)
     assert not np.array_equal(other_seed.render(3.0, [], {}).image_bgr, cam.render(3.0, [], {}).image_bgr)
+
+
+def test_shipped_paper_world_camera_sees_its_robot_at_the_configured_size() -> None:
+    from sim.world import load_world
+
+    try:
+        world = load_world("paper")
+    except FileNotFoundError:
+        pytest.skip("the paper world is not in this tree")
+    spec = world.cameras[0]
+    cam = CameraRenderer(world, spec)
+    r = world.robots[0]
+    body = RobotBody(r.id, robot_model(r.model), r.start[0], r.start[1], r.start[2], r.color_bgr)
+    frame = cam.render(0.0, [body], {})
+    assert frame.image_bgr.shape == (spec.height, spec.width, 3)
+    assert (frame.labels == 1).sum() > 100
+    ((u, v),) = cam.ground_to_pixel(np.array([r.start[:2]]))
+    vs, us = np.nonzero(frame.labels == 1)
+    assert us.min() - 2 <= u <= us.max() + 2 and vs.mean() < v
