@@ -337,6 +337,35 @@ class ArcosSession:
         return bytes(out)
 
 
+class LockstepLink:
+    """A client's byte stream to a robot, on the sim clock: for lockstep evaluation of an ARCOS client core.
+
+    `send(bytes)` delivers client bytes now (sim time); `step(dt_s)` advances the simulation; `receive()`
+    returns everything the robot sent since the last call (replies and SIPs).
+    """
+
+    def __init__(self, sim: Simulation, robot_id: str) -> None:
+        self.sim = sim
+        self.session = ArcosSession(sim, robot_id, source="lockstep")
+        self._rx = bytearray()
+
+    def send(self, data: bytes) -> None:
+        """Client -> robot bytes, arriving at the current sim time."""
+        self._rx += self.session.receive(data, self.sim.t_s)
+
+    def step(self, dt_s: float) -> None:
+        """Advance the simulation by `dt_s` and collect the SIPs it produced."""
+        self.sim.step(dt_s)
+        self._rx += self.session.expire(self.sim.t_s)
+        self._rx += self.session.poll()
+
+    def receive(self) -> bytes:
+        """Robot -> client bytes since the last call."""
+        data = bytes(self._rx)
+        self._rx.clear()
+        return data
+
+
 # -------------------------------------------------------------------------------------------- transports
 
 

@@ -10,7 +10,8 @@ import time
 import pytest
 import serial
 
-from sim.arcos_server import ArcosPtyServer, ArcosSession
+from sim.arcos_server import ArcosPtyServer
+from sim.arcos_server import LockstepLink as ServerLockstepLink
 from sim.simulation import Simulation
 from sim.world import OdometryError, SonarBehaviour
 from tests.sim.arcos_client import (
@@ -28,25 +29,12 @@ from tests.sim.conftest import box_world, corridor_world
 PULSE, VEL, RVEL, CONFIG, SETO, ESTOP, STOP, ENABLE = 0, 11, 21, 18, 7, 55, 29, 4
 
 
-class LockstepLink:
-    """An ARCOS session fed directly on the sim clock: bytes in, sim steps, bytes out, no wall time."""
+class LockstepLink(ServerLockstepLink):
+    """The server's lockstep link with the independent reader on its output."""
 
     def __init__(self, sim: Simulation, robot_id: str = "r1") -> None:
-        self.sim = sim
-        self.session = ArcosSession(sim, robot_id)
-        self._rx = bytearray()
-        self.reader = PacketReader(self._recv, eof_on_empty=False)
-
-    def _recv(self, _n: int) -> bytes:
-        data, self._rx[:] = bytes(self._rx), b""
-        return data
-
-    def send(self, data: bytes) -> None:
-        self._rx += self.session.receive(data, self.sim.t_s)
-
-    def step(self, dt_s: float) -> None:
-        self.sim.step(dt_s)
-        self._rx += self.session.poll()
+        super().__init__(sim, robot_id)
+        self.reader = PacketReader(lambda _n: self.receive(), eof_on_empty=False)
 
     def sips(self) -> list:
         out = []
