@@ -20,6 +20,7 @@ BENCHES = {
     "localizer": "services.localizer.bench",
     "mapstore": "services.mapstore.bench",
     "recorder": "services.recorder.bench",
+    "console": "services.console.bench",
 }
 EVALS = {
     "localizer": "services.localizer.evaluate",
