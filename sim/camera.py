@@ -18,7 +18,7 @@ import time
 import zlib
 from collections import OrderedDict
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -120,6 +120,7 @@ class _Face:
     poly: np.ndarray | None
     color: np.ndarray
     skirting: bool
+    outward: np.ndarray | None = None  # faces of closed solids: only seen from this side
 
     def corners(self) -> np.ndarray:
         """The face's outline in world coordinates, (M, 3)."""
@@ -150,10 +151,12 @@ def _vertical_face(a: np.ndarray, b: np.ndarray, height_m: float, color, skirtin
 def _prism_faces(polygon: np.ndarray, height_m: float, color, skirting: bool) -> list[_Face]:
     """Side faces and top of a polygon extruded from the floor to `height_m`."""
     faces = []
+    x, y = polygon[:, 0], polygon[:, 1]
+    ccw = float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)) > 0  # then each edge's left normal points in
     for i in range(len(polygon)):
         f = _vertical_face(polygon[i], polygon[(i + 1) % len(polygon)], height_m, color, skirting)
         if f is not None:
-            faces.append(f)
+            faces.append(replace(f, outward=-f.normal if ccw else f.normal))
     faces.append(
         _Face(
             p0=np.array([0.0, 0.0, height_m]),
@@ -164,6 +167,7 @@ def _prism_faces(polygon: np.ndarray, height_m: float, color, skirting: bool) ->
             poly=np.asarray(polygon, float),
             color=np.asarray(color, float),
             skirting=False,
+            outward=np.array([0.0, 0.0, 1.0]),
         )
     )
     return faces
@@ -530,6 +534,8 @@ class CameraRenderer:
         dark[~is_floor] = CEILING_BGR
         rows = np.rint(v)  # non-decreasing for every caller: the pixel grid and the edge samples
         for face in self._faces:
+            if face.outward is not None and float(face.outward @ (self.eye - face.p0)) <= 0:
+                continue  # a back face of a closed solid: its front faces are hit first
             corners = face.corners()
             edges = np.concatenate(
                 [np.linspace(a, b, 9) for a, b in zip(corners, np.roll(corners, -1, 0), strict=True)]
