@@ -292,8 +292,8 @@ class ArcosSession:
         self.robot.command_heading(self.robot.odom_theta_rad + math.radians(v))
 
     def _dchead(self, v: int) -> None:
-        cmd = self.robot._cmd
-        base = cmd.heading_rad if cmd.rot_mode == "heading" else self.robot.odom_theta_rad
+        setpoint = self.robot.heading_setpoint_rad
+        base = self.robot.odom_theta_rad if setpoint is None else setpoint
         self.robot.command_heading(base + math.radians(v))
 
     _INT_COMMANDS: dict[int, Callable[[ArcosSession, int], None]] = {

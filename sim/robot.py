@@ -203,6 +203,11 @@ class SimRobot:
             self._cmd.heading_rad = 0.0
 
     @property
+    def heading_setpoint_rad(self) -> float | None:
+        """The HEAD/DHEAD set-point (odometric heading), or None in rotational velocity mode."""
+        return self._cmd.heading_rad if self._cmd.rot_mode == "heading" else None
+
+    @property
     def targets(self) -> tuple[float, float]:
         """The current velocity-mode targets (v m/s, omega rad/s)."""
         return self._cmd.v_mps, self._cmd.omega_radps

@@ -434,3 +434,13 @@ def test_the_estop_button_stops_the_robot_and_shows_in_the_sip_flags():
     link.send(cmd_int(ENABLE, 1))
     link.step(1.5)
     assert sim.robot("r1").v_mps > 0.25, "enabled again, the VEL set-point holds"
+
+
+def test_dchead_turns_relative_to_the_current_heading_setpoint():
+    err = OdometryError(left_wheel_scale=1.0, right_wheel_scale=1.0, track_scale=1.0, slip_sigma=0.0)
+    sim = Simulation(box_world(watchdog_ms=0, odometry_error=err), seed=0)
+    link = LockstepLink(sim)
+    link.handshake()
+    link.send(cmd_int(12, 30) + cmd_int(22, 30))  # HEAD 30°, then DCHEAD +30° on top of the set-point
+    link.step(4.0)
+    assert sim.odometry("r1")[2] == pytest.approx(math.radians(60), abs=0.01)
