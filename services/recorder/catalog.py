@@ -6,6 +6,7 @@ key's family decides (`robot/<id>/odom` carries Odometry, ...).
 
 from __future__ import annotations
 
+import functools
 import json
 
 from schemas.export import schema_documents
@@ -93,6 +94,7 @@ def identify(keys: Keys, key: str, payload: bytes) -> Message:
     return decode(model, payload)
 
 
+@functools.cache
 def schema_record(model: type[Message]) -> tuple[str, str, bytes]:
     """(schema name, schema encoding, schema data) of a model's channel."""
     documents = _documents()

@@ -7,6 +7,7 @@ They are never replayed: replay reads only the original channels.
 from __future__ import annotations
 
 import base64
+import functools
 import json
 import math
 
@@ -72,6 +73,7 @@ SCHEMAS: dict[str, dict] = {
 }
 
 
+@functools.cache
 def schema_bytes(name: str) -> bytes:
     """The JSON Schema document of a Foxglove type, as stored in the MCAP schema record."""
     return json.dumps(SCHEMAS[name], sort_keys=True).encode()

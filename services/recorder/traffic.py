@@ -22,7 +22,7 @@ from services.runtime import Bus
 CLIP = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "road-cam-640x360.avi"
 
 
-def jpeg_frames(n: int = 8, width: int = 640, height: int = 480, quality: int = 80) -> list[bytes]:
+def jpeg_frames(n: int = 45, width: int = 640, height: int = 480, quality: int = 90) -> list[bytes]:
     """`n` JPEG images of a real road camera (resized), or textured noise when the clip is not there."""
     images: list[np.ndarray] = []
     cap = cv2.VideoCapture(str(CLIP)) if CLIP.is_file() else None
