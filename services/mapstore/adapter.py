@@ -1,6 +1,6 @@
 """Bus adapter of the mapping store: `intercept service mapstore --id main --config FILE`.
 
-Subscribes to detections (one camera, a list, or all via a wildcard) and poses; every message is handed to
+Subscribes to detections (one camera, a list, or all via a wildcard), poses and odometry; every message is handed to
 the core in arrival order, batched per worker-queue drain: one SQLite commit per batch, THEN each accepted
 sample is published on `map/<cam>/sample` (a published sample is a committed one). Answers lookups on one
 wildcard queryable `map/*/lookup`; publishes `map/<cam>/coverage` every `coverage_period_s`.
@@ -19,6 +19,7 @@ from schemas.messages import (
     LookupReply,
     LookupRequest,
     Message,
+    Odometry,
     PoseEstimate,
 )
 from schemas.robot_model import robot_model
@@ -41,7 +42,9 @@ class Settings(ServiceSettings):
     robots: list[str] = ["all"]  # robot ids, or ["all"]
     robot_model: str = "p3dx"  # parameter file giving the footprint radius (radius_m)
     robot_radius_m: dict[str, float] = {}  # per-robot override of the model's radius
-    max_skew_ms: float = 60.0  # a sighting pairs only with poses this close in stamp time
+    max_skew_ms: float = 60.0  # a sighting pairs only with odometry (or, without odometry, poses) this close
+    max_pose_age_ms: float = 1500.0  # with odometry: the farthest a pose is carried to a sighting's stamp
+    use_odometry: bool = True  # subscribe to robot/<id>/odom to carry poses to sighting stamps
     bucket_radius_px: float = 20.0
     reservoir_max: int = 20_000
     robust_method: Literal["RANSAC", "LMEDS"] = "RANSAC"
@@ -57,6 +60,7 @@ def core_config(s: Settings) -> CoreConfig:
     return CoreConfig(
         ingest=IngestConfig(
             max_skew_ns=int(s.max_skew_ms * 1e6),
+            max_pose_age_ns=int(s.max_pose_age_ms * 1e6),
             robot_radius_m=dict(s.robot_radius_m),
             default_radius_m=robot_model(s.robot_model).radius_m,
             robots=() if every else tuple(s.robots),
@@ -132,6 +136,8 @@ def start(ctx: ServiceContext, settings: Settings) -> None:
         ctx.subscribe(keys.detections(cam), Detections, on_message)
     for robot in ["*"] if "all" in settings.robots else settings.robots:
         ctx.subscribe(keys.pose(robot), PoseEstimate, on_message)
+        if settings.use_odometry:
+            ctx.subscribe(keys.odom(robot), Odometry, on_message)
 
     def on_lookup(req: LookupRequest, key: str) -> LookupReply:
         parts = keys.parse(key)

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from schemas.messages import Coverage, Detections, LookupReply, LookupRequest, PoseEstimate
+from schemas.messages import Coverage, Detections, LookupReply, LookupRequest, Odometry, PoseEstimate
 from services.mapstore.ingest import Candidate, IngestConfig, Pairer
 from services.mapstore.storage import SampleRow, SampleStore
 from services.mapstore.table import Answer, CameraTable, TableConfig
@@ -89,12 +89,14 @@ class MapStore:
             return None
         return t
 
-    def ingest(self, messages: Iterable[Detections | PoseEstimate]) -> list[SampleRow]:
+    def ingest(self, messages: Iterable[Detections | PoseEstimate | Odometry]) -> list[SampleRow]:
         """Take a batch of messages; returns the accepted samples, ALL committed in one transaction."""
         cands: list[Candidate] = []
         for msg in messages:
             if isinstance(msg, PoseEstimate):
                 cands.extend(self.pairer.on_pose(msg))
+            elif isinstance(msg, Odometry):
+                cands.extend(self.pairer.on_odometry(msg))
             elif isinstance(msg, Detections):
                 if self.cfg.cameras and msg.cam_id not in self.cfg.cameras:
                     self.rejected["unknown_camera"] += 1

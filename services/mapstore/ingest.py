@@ -1,8 +1,11 @@
 """Ingest: pair each camera's robot sighting with the localizer's pose at the same stamp, and gate it.
 
-A detection is paired with the robot's poses around its `stamp_ns`: linear interpolation between the poses
-just before and after when both are within `max_skew_ns`, else the nearest one within `max_skew_ns`. A
-detection waits (bounded) until a pose at or after its stamp has arrived, so late poses still pair.
+With the robot's odometry (the localizer updates only every few hundred ms): the nearest pose within
+`max_pose_age_ns` of the sighting is carried to the sighting's stamp by the odometry increment between the
+two stamps, pose ⊕ (odom(t_pose)⁻¹ ⊕ odom(t_sighting)), odometry interpolated between its 10 Hz readings
+(each within `max_skew_ns`). Without odometry: linear interpolation between the poses just before and after
+when both are within `max_skew_ns`, else the nearest pose within `max_skew_ns`. A sighting waits (bounded)
+until odometry (or a pose) at or after its stamp has arrived, so late messages still pair.
 
 Gates (each rejection is counted by reason, nothing rejected is stored): the sighting is marked `confident`;
 contact pixel and pose are finite; the pixel lies inside the image; the pose (both poses, when interpolating)
@@ -16,7 +19,7 @@ import math
 from collections import Counter, deque
 from dataclasses import dataclass, field
 
-from schemas.messages import Detections, PoseEstimate
+from schemas.messages import Detections, Odometry, PoseEstimate
 
 
 @dataclass(frozen=True)
@@ -24,6 +27,8 @@ class IngestConfig:
     """Pairing and gating settings."""
 
     max_skew_ns: int = 60_000_000
+    max_pose_age_ns: int = 1_500_000_000  # with odometry: how far a pose may be carried
+    odom_buffer: int = 200  # odometry readings kept per robot (20 s at 10 Hz)
     pose_buffer: int = 64  # poses kept per robot
     pending_max: int = 256  # detections waiting for a later pose, over all cameras
     robot_radius_m: dict[str, float] = field(default_factory=dict)  # robot id -> footprint radius
@@ -60,6 +65,7 @@ class Pairer:
     def __init__(self, cfg: IngestConfig) -> None:
         self.cfg = cfg
         self.poses: dict[str, deque[PoseEstimate]] = {}
+        self.odoms: dict[str, deque[Odometry]] = {}
         self.pending: deque[tuple[Detections, str]] = deque()
         self.rejected: Counter[str] = Counter()
         self.no_sighting = 0
@@ -83,10 +89,28 @@ class Pairer:
             bisect.insort(items, pose, key=lambda p: p.stamp_ns)
             buf.clear()
             buf.extend(items[-self.cfg.pose_buffer :])
+        if pose.robot_id in self.odoms:
+            return []  # sightings of this robot wait for odometry instead
+        return self._resolve_waiting(pose.robot_id, pose.stamp_ns)
+
+    def on_odometry(self, odom: Odometry) -> list[Candidate]:
+        """Take an odometry reading; returns the candidates of waiting detections it resolves."""
+        if not all(math.isfinite(a) for a in (odom.x_m, odom.y_m, odom.theta_rad)):
+            self._reject("non_finite_odometry")
+            return []
+        if self.cfg.robots and odom.robot_id not in self.cfg.robots:
+            return []
+        buf = self.odoms.setdefault(odom.robot_id, deque(maxlen=self.cfg.odom_buffer))
+        if buf and odom.stamp_ns <= buf[-1].stamp_ns:
+            return []  # odometry is monotonic per robot; a repeat or reordering adds nothing
+        buf.append(odom)
+        return self._resolve_waiting(odom.robot_id, odom.stamp_ns)
+
+    def _resolve_waiting(self, robot_id: str, stamp_ns: int) -> list[Candidate]:
         out: list[Candidate] = []
         keep: deque[tuple[Detections, str]] = deque()
         for det, robot in self.pending:
-            if robot == pose.robot_id and det.stamp_ns <= pose.stamp_ns:
+            if robot == robot_id and det.stamp_ns <= stamp_ns:
                 c = self._resolve(det, robot)
                 if c is not None:
                     out.append(c)
@@ -121,7 +145,7 @@ class Pairer:
         if self.cfg.robots and robot not in self.cfg.robots:
             self._reject("unknown_robot")
             return []
-        buf = self.poses.get(robot)
+        buf = self.odoms.get(robot) or self.poses.get(robot)
         if buf and buf[-1].stamp_ns >= det.stamp_ns:
             c = self._resolve(det, robot)
             return [] if c is None else [c]
@@ -155,6 +179,8 @@ class Pairer:
         return out
 
     def _resolve(self, det: Detections, robot: str) -> Candidate | None:
+        if robot in self.odoms:
+            return self._resolve_with_odometry(det, robot)
         buf = self.poses.get(robot)
         if not buf:
             self._reject("no_pose_within_skew")
@@ -186,6 +212,53 @@ class Pairer:
             pose_stamp = a.stamp_ns if w < 0.5 else b.stamp_ns
         else:
             x, y, conf, pose_stamp = poses[0].x_m, poses[0].y_m, poses[0].confidence, poses[0].stamp_ns
+        return self._candidate(det, robot, x, y, conf, pose_stamp)
+
+    def _odom_at(self, robot: str, stamp_ns: int) -> tuple[float, float, float] | None:
+        """Odometry pose (x, y, theta) at a stamp: interpolated between readings within the skew."""
+        buf = self.odoms[robot]
+        i = bisect.bisect_left(buf, stamp_ns, key=_stamp)
+        skew = self.cfg.max_skew_ns
+        a = buf[i - 1] if i > 0 else None
+        b = buf[i] if i < len(buf) else None
+        ok_a = a is not None and stamp_ns - a.stamp_ns <= skew
+        ok_b = b is not None and b.stamp_ns - stamp_ns <= skew
+        if ok_a and ok_b and b.stamp_ns > a.stamp_ns:
+            w = (stamp_ns - a.stamp_ns) / (b.stamp_ns - a.stamp_ns)
+            dth = math.remainder(b.theta_rad - a.theta_rad, math.tau)
+            return a.x_m + w * (b.x_m - a.x_m), a.y_m + w * (b.y_m - a.y_m), a.theta_rad + w * dth
+        near = b if ok_b else a if ok_a else None
+        return None if near is None else (near.x_m, near.y_m, near.theta_rad)
+
+    def _resolve_with_odometry(self, det: Detections, robot: str) -> Candidate | None:
+        poses = self.poses.get(robot)
+        if not poses:
+            self._reject("no_pose_within_skew")
+            return None
+        pose = min(poses, key=lambda p: abs(p.stamp_ns - det.stamp_ns))
+        if abs(pose.stamp_ns - det.stamp_ns) > self.cfg.max_pose_age_ns:
+            self._reject("no_pose_within_skew")
+            return None
+        if not pose.converged:
+            self._reject("pose_not_converged")
+            return None
+        at_det = self._odom_at(robot, det.stamp_ns)
+        at_pose = self._odom_at(robot, pose.stamp_ns)
+        if at_det is None or at_pose is None:
+            self._reject("no_odometry_within_skew")
+            return None
+        # Increment in the odometry frame, expressed in the robot frame at t_pose, applied to the pose.
+        dx, dy = at_det[0] - at_pose[0], at_det[1] - at_pose[1]
+        c, s_ = math.cos(at_pose[2]), math.sin(at_pose[2])
+        fx, fy = c * dx + s_ * dy, -s_ * dx + c * dy
+        c, s_ = math.cos(pose.theta_rad), math.sin(pose.theta_rad)
+        x = pose.x_m + c * fx - s_ * fy
+        y = pose.y_m + s_ * fx + c * fy
+        return self._candidate(det, robot, x, y, pose.confidence, pose.stamp_ns)
+
+    def _candidate(
+        self, det: Detections, robot: str, x: float, y: float, conf: float, pose_stamp: int
+    ) -> Candidate:
         s = det.robot
         assert s is not None
         return Candidate(
