@@ -113,7 +113,7 @@ class ArcosSession:
         if packets:
             with self.sim.lock:
                 for ptype, pdata in packets:
-                    out += self._handle(ptype, pdata)
+                    out += self._handle_safely(ptype, pdata)
         self._log_new_counters()
         return bytes(out)
 
@@ -124,9 +124,19 @@ class ArcosSession:
         if packets:
             with self.sim.lock:
                 for ptype, pdata in packets:
-                    out += self._handle(ptype, pdata)
+                    out += self._handle_safely(ptype, pdata)
         self._log_new_counters()
         return bytes(out)
+
+    def _handle_safely(self, ptype: int, data: bytes) -> bytes:
+        try:
+            return self._handle(ptype, data)
+        except Exception:  # a packet that trips a bug is dropped, the session goes on
+            self.counters["handler_error"] += 1
+            if "handler_error" not in self._logged:
+                self._logged.add("handler_error")
+                log.exception("%s robot %s: command %d failed", self.source, self.robot.id, ptype)
+            return b""
 
     def _drop(self, reason: str, detail: str = "") -> None:
         self.counters[reason] += 1

@@ -7,6 +7,7 @@ import socket
 import struct
 import time
 
+import numpy as np
 import pytest
 import serial
 
@@ -444,3 +445,29 @@ def test_dchead_turns_relative_to_the_current_heading_setpoint():
     link.send(cmd_int(12, 30) + cmd_int(22, 30))  # HEAD 30°, then DCHEAD +30° on top of the set-point
     link.step(4.0)
     assert sim.odometry("r1")[2] == pytest.approx(math.radians(60), abs=0.01)
+
+
+def test_random_traffic_never_breaks_the_session():
+    sim = Simulation(box_world(), seed=0)
+    link = LockstepLink(sim)
+    link.handshake()
+    rng = np.random.default_rng(7)
+    for k in range(1500):
+        kind = k % 3
+        if kind == 0:  # well-framed packet, random command and data
+            data = rng.integers(0, 256, rng.integers(0, 12)).astype(np.uint8).tobytes()
+            link.send(pkt(int(rng.integers(3, 256)), data))
+        elif kind == 1:  # raw garbage
+            link.send(rng.integers(0, 256, rng.integers(1, 30)).astype(np.uint8).tobytes())
+        else:  # a good packet cut short
+            link.send(cmd_int(VEL, int(rng.integers(-500, 500)))[: int(rng.integers(1, 6))])
+        if k % 50 == 0:
+            link.step(0.2)
+    link.step(0.3)
+    link.sips()
+    assert link.session.counters["handler_error"] == 0
+    if not link.session.is_open:  # random bytes may have carried a CLOSE
+        link.handshake()
+    link.send(pkt(0))  # PULSE keeps the session
+    link.step(0.3)
+    assert link.sips(), "SIPs still flow"
