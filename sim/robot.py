@@ -113,7 +113,7 @@ class SimRobot:
     limits: MotionLimits = field(init=False)
     sonar_ring: SonarRing = field(init=False)
     latest_sonar: dict[int, SonarReading] = field(default_factory=dict)
-    snapshots: deque[SipSnapshot] = field(default_factory=lambda: deque(maxlen=100))
+    snapshots: deque[SipSnapshot] = field(default_factory=lambda: deque(maxlen=600))  # 60 s of SIPs
     _cmd: _Command = field(default_factory=_Command)
     _pending_sonar: list[SonarReading] = field(default_factory=list)
     _next_sip_t_s: float = 0.0

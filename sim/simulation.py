@@ -160,7 +160,7 @@ class Simulation:
         return {i: s.range_m for i, s in self.robot(robot_id).latest_sonar.items()}
 
     def snapshots_since(self, robot_id: str, seq: int) -> list[SipSnapshot]:
-        """The robot's SIP snapshots (one per 100 ms) newer than `seq`."""
+        """The robot's SIP snapshots (one per 100 ms) newer than `seq`; the last 60 s are kept."""
         return [s for s in self.robot(robot_id).snapshots if s.seq > seq]
 
     def set_command(self, robot_id: str, v_mps: float, omega_radps: float) -> None:
