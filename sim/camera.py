@@ -905,9 +905,12 @@ def _edge_samples(corners: np.ndarray, n: int = 5) -> np.ndarray:
 
 
 def bench_render(world: World, cam_index: int = 0, frames: int = 90) -> dict[str, float]:
-    """Time `render` (and JPEG encoding) of one camera of `world` with its robots moving and people walking.
+    """Time `render` (and JPEG encoding) of one camera of `world` with its robots moving near their start
+    poses and its people walking (those off stage are put at their path's mean point).
 
-    Returns render_ms_median, render_ms_p90, encode_ms_median, precompute_s, width, height.
+    Returns render_ms_median, render_ms_p90 (wall clock), render_cpu_ms_median (this thread's CPU time:
+    what the frame costs when other processes compete for the cores), encode_ms_median, precompute_s,
+    width, height.
     """
     from sim.people import people_positions
 
@@ -916,7 +919,7 @@ def bench_render(world: World, cam_index: int = 0, frames: int = 90) -> dict[str
     renderer = CameraRenderer(world, spec)
     precompute_s = time.perf_counter() - t0
     models = [robot_model(r.model) for r in world.robots]
-    render_ms, encode_ms = [], []
+    render_ms, render_cpu_ms, encode_ms = [], [], []
     for i in range(frames):
         t_s = i / spec.fps
         bodies = [
@@ -926,16 +929,21 @@ def bench_render(world: World, cam_index: int = 0, frames: int = 90) -> dict[str
             for r, m in zip(world.robots, models, strict=True)
         ]
         people = people_positions(world, t_s)
-        a = time.perf_counter()
+        for p in world.people:  # keep everyone on stage: a walking person is part of the load measured
+            if people[p.name] is None:
+                people[p.name] = tuple(np.mean(p.path, axis=0))
+        a, a_cpu = time.perf_counter(), time.thread_time()
         frame = renderer.render(t_s, bodies, people)
-        b = time.perf_counter()
+        b, b_cpu = time.perf_counter(), time.thread_time()
         renderer.encode_jpeg(frame.image_bgr)
         c = time.perf_counter()
         render_ms.append((b - a) * 1e3)
+        render_cpu_ms.append((b_cpu - a_cpu) * 1e3)
         encode_ms.append((c - b) * 1e3)
     return {
         "render_ms_median": float(np.median(render_ms)),
         "render_ms_p90": float(np.percentile(render_ms, 90)),
+        "render_cpu_ms_median": float(np.median(render_cpu_ms)),
         "encode_ms_median": float(np.median(encode_ms)),
         "precompute_s": precompute_s,
         "width": spec.width,
