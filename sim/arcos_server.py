@@ -330,9 +330,7 @@ class ArcosSession:
             if not self.is_open:
                 self._sip_cursor = self.robot.last_seq
                 return b""
-            if self.robot.last_seq <= self._sip_cursor:
-                return b""
-            snaps = [s for s in self.robot.snapshots if s.seq > self._sip_cursor]
+            snaps = self.robot.snapshots_after(self._sip_cursor)
             if snaps:
                 self._sip_cursor = snaps[-1].seq
         out = bytearray()

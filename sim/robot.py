@@ -340,6 +340,13 @@ class SimRobot:
         self.x_m, self.y_m, self.theta_rad = x_m, y_m, wrap_angle(theta_rad)
         self._clearance_cache = (0.0, 0.0, -math.inf)
 
+    def snapshots_after(self, seq: int) -> list[SipSnapshot]:
+        """The kept snapshots newer than `seq`, oldest first (sequence numbers are consecutive)."""
+        n = min(self._seq - seq, len(self.snapshots))
+        if n <= 0:
+            return []
+        return [self.snapshots[i] for i in range(len(self.snapshots) - n, len(self.snapshots))]
+
     @property
     def last_seq(self) -> int:
         """Sequence number of the newest snapshot (0 before the first)."""

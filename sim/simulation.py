@@ -161,7 +161,8 @@ class Simulation:
 
     def snapshots_since(self, robot_id: str, seq: int) -> list[SipSnapshot]:
         """The robot's SIP snapshots (one per 100 ms) newer than `seq`; the last 60 s are kept."""
-        return [s for s in self.robot(robot_id).snapshots if s.seq > seq]
+        with self.lock:
+            return self.robot(robot_id).snapshots_after(seq)
 
     def set_command(self, robot_id: str, v_mps: float, omega_radps: float) -> None:
         """Velocity set-point for a robot (as VEL + RVEL would set)."""

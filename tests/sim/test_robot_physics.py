@@ -207,3 +207,18 @@ def test_the_sonars_local_face_set_gives_the_same_first_hits_as_the_whole_world(
         np.testing.assert_allclose(local[within], full[within], atol=1e-9)
         np.testing.assert_allclose(cos_local[within], cos_full[within], atol=1e-9)
         assert len(scene.local(x, y).ax) <= len(scene.ax)
+
+
+def test_snapshots_since_returns_each_sip_once_in_order():
+    sim = Simulation(box_world(), seed=0)
+    sim.step(1.0)
+    first = sim.snapshots_since("r1", 0)
+    assert [s.seq for s in first] == list(range(1, 11))
+    sim.step(0.35)
+    more = sim.snapshots_since("r1", first[-1].seq)
+    assert [s.seq for s in more] == [11, 12, 13]
+    assert more[-1].t_s == pytest.approx(1.3)
+    assert sim.snapshots_since("r1", more[-1].seq) == []
+    sim.step(70.0)
+    kept = sim.snapshots_since("r1", 0)
+    assert len(kept) == 600 and kept[-1].seq == 13 + 700 and kept[0].seq == kept[-1].seq - 599
