@@ -107,7 +107,10 @@ class Localizer:
         res = config.table_res_m if config.caster == "table" else 0.05
         self.free_space = FreeSpace(prior_map, res_m=res, clearance_m=config.free_clearance_m)
         self.filter = ParticleFilter(config, self.free_space, self.caster, np.random.default_rng(seed))
-        self.mounts = {s.index: (s.x_m, s.y_m, s.heading_rad) for s in robot.front_sonars()}
+        sonars = robot.front_sonars() if config.sonar_set == "front" else robot.sonars
+        self.mounts = {s.index: (s.x_m, s.y_m, s.heading_rad) for s in sonars}
+        self.min_beams = config.min_beams_per_update
+        self.last_heard_ns: dict[int, int] = {}  # sonar index -> stamp of its latest reading
         self.odom_history: deque[tuple[int, Pose2]] = deque(maxlen=64)
         self.filter_odom: Pose2 | None = None  # odometry pose the particles were last drifted to
         self.pending: dict[int, tuple[float, Pose2]] = {}  # sonar index -> (range m, odom pose at reading)
@@ -157,24 +160,44 @@ class Localizer:
         return [n for n in notices if n is not None]
 
     def on_sonar(self, msg: Sonar) -> tuple[PoseEstimate | None, list[Notice]]:
-        """Take a sonar message's front readings; run a filter update when enough beams are fresh."""
+        """Take a sonar message's readings (of the sonar set); run a filter update when enough are fresh."""
         self.stats.sonar_messages += 1
         if not self.odom_history:
             return None, [self._drop("sonar before any odometry")]
         max_range = min(msg.max_range_m, self.max_range_m)
-        front = [(i, r) for i, r in msg.ranges_m.items() if i in self.mounts]
         cycle_s = self.config.sonar_cycle_s
-        for j, (index, range_m) in enumerate(front):
-            if range_m < self.robot.sonar_min_range_m:
-                continue
-            # A SIP lists its readings in firing order, one per array every cycle; the last fired within
-            # one cycle before the stamp.
-            age_s = 0.0 if cycle_s is None else (len(front) - 1 - j + 0.5) * cycle_s
-            reading_pose = self._odom_at(msg.stamp_ns - int(age_s * 1e9))
-            self.pending[index] = (min(range_m, max_range), reading_pose)
-        if len(self.pending) < self.config.min_beams_per_update:
+        for array in sorted({i // 8 for i in self.mounts}):  # a board fires its array of 8 in turn
+            self._take_readings(
+                msg,
+                [(i, r) for i, r in msg.ranges_m.items() if i in self.mounts and i // 8 == array],
+                max_range,
+                cycle_s,
+            )
+        if not self._enough_beams(msg.stamp_ns):
             return None, []
         return self._update(msg.stamp_ns)
+
+    def _enough_beams(self, stamp_ns: int) -> bool:
+        """A configured number of fresh beams, or else every sonar of the set still heard from (within 2 s:
+        a robot without a rear ring, or with a dead transducer, still gets updates)."""
+        if self.min_beams is not None:
+            return len(self.pending) >= self.min_beams
+        heard = {i for i, t in self.last_heard_ns.items() if stamp_ns - t < 2_000_000_000}
+        return len(self.pending) >= min(8, len(self.mounts)) and heard <= self.pending.keys()
+
+    def _take_readings(
+        self, msg: Sonar, readings: list[tuple[int, float]], max_range: float, cycle_s: float | None
+    ) -> None:
+        """One sonar array's readings of a SIP, each placed where the robot was when it fired."""
+        for j, (index, range_m) in enumerate(readings):
+            if range_m < self.robot.sonar_min_range_m:
+                continue
+            # A SIP lists each array's readings in firing order, one every cycle; the last fired within one
+            # cycle before the stamp.
+            age_s = 0.0 if cycle_s is None else (len(readings) - 1 - j + 0.5) * cycle_s
+            reading_pose = self._odom_at(msg.stamp_ns - int(age_s * 1e9))
+            self.pending[index] = (min(range_m, max_range), reading_pose)
+            self.last_heard_ns[index] = msg.stamp_ns
 
     # ---------------------------------------------------------------------------------------- the cycle
     def _update(self, stamp_ns: int) -> tuple[PoseEstimate | None, list[Notice]]:

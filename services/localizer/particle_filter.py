@@ -81,8 +81,14 @@ class FilterConfig(BaseModel):
     free_clearance_m: float = Field(default=0.0, ge=0, description="uniform samples keep this far from walls")
     estimate_radius_m: float = Field(default=0.5, gt=0)
     # Around the filter (localizer.py): when to update, convergence, kidnap handling.
-    min_beams_per_update: int = Field(
-        default=8, ge=1, le=16, description="fresh front beams that make an update"
+    sonar_set: Literal["front", "all"] = Field(
+        default="front", description="the 8 front sonars (the method's), or the rear ring as well"
+    )
+    min_beams_per_update: int | None = Field(
+        default=None,
+        ge=1,
+        le=32,
+        description="fresh beams that make an update; None = every sonar of the set",
     )
     sonar_cycle_s: float | None = Field(
         default=None, gt=0, description="firing interval per array (ARCOS 40 ms): date readings within a SIP"
@@ -120,6 +126,7 @@ PROFILES: dict[str, dict[str, object]] = {
     # Best measured (services/localizer/README.md has each switch's effect on the simulator).
     "default": {
         "n_particles": 3000,
+        "sonar_set": "all",
         "sonar_cone": True,
         "max_incidence_rad": 0.87,
         "sonar_cycle_s": 0.04,
