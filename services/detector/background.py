@@ -13,6 +13,9 @@ Lighting:
   - update: each frame, one band of rows of the reference lambda moves toward the normalized frame by
     alpha = (time since that band's last update) / update_tau_s, only where the pixel is background and not
     within 4 px of foreground;
+  - absorb: a foreground pixel that stays unchanged for absorb_s (an object put down, a chair moved, the
+    ghost of something present while training) is taken into the background -- except inside the robot's
+    blob, which the core protects.
     N and M are kept as fixed offsets below/above lambda, so the whole learned range follows slow change.
 """
 
@@ -43,6 +46,9 @@ class W4Params:
     """the gain is estimated on every n-th pixel in both directions"""
     update_tau_s: float = 30.0
     update_bands: int = 16
+    absorb_s: float = 60.0
+    """a foreground pixel that has not changed for this long becomes background (0 disables)"""
+    absorb_steady_levels: float = 12.0
     """the update touches one of this many horizontal bands per frame"""
     shadow_suppression: bool = True
     shadow_ratio: tuple[float, float] = (0.4, 0.8)
@@ -86,6 +92,10 @@ class W4Background:
         self._band = 0
         self._band_ns: list[int | None] = [None] * self.p.update_bands
         self._dilate_kernel = np.ones((9, 9), np.uint8)
+        self._band_prev: dict[int, np.ndarray] = {}
+        self._still_n: np.ndarray | None = None
+        self.protect_boxes: list[tuple[int, int, int, int]] = []
+        """bboxes (x, y, w, h) never absorbed into the background (the core sets the robot's)"""
         self.n = self.m = self.d = self.median = None
 
     @property
@@ -150,6 +160,7 @@ class W4Background:
         self._span_lo = self.median - self.n + kd
         self._span_hi = self.m - self.median + kd
         self._ref = self.median.copy()
+        self._still_n = np.zeros(self._ref.shape[:2], np.uint8)
         self._bounds()
         g = self.p.gain_grid_px
         self._ref_grid = self._ref[::g, ::g]
@@ -227,7 +238,40 @@ class W4Background:
         m0, m1 = max(0, r0 - 4), min(h, r1 + 4)  # margin so the dilation sees foreground across the band edge
         keep = cv2.bitwise_not(cv2.dilate(fg[m0:m1], self._dilate_kernel))[r0 - m0 : r1 - m0]
         cv2.accumulateWeighted(image[r0:r1], self._ref[r0:r1], alpha, mask=keep)
+        if self.p.absorb_s > 0:
+            self._absorb(image, fg, r0, r1, (stamp_ns - last) / 1e9)
         self._bounds(slice(r0, r1))
+
+    def _absorb(self, image: np.ndarray, fg: np.ndarray, r0: int, r1: int, dt_s: float) -> None:
+        """W4's answer to objects that stop or are moved (and ghosts of things present while training): a
+        foreground pixel whose value has stayed still for absorb_s becomes background. Pixels inside
+        `protect_boxes` (the robot's blob) are never absorbed. Counts band updates (uint8, so absorb_s is
+        at most 255 band periods)."""
+        band = image[r0:r1]
+        prev = self._band_prev.get(r0)
+        self._band_prev[r0] = band.copy()
+        if prev is None:
+            return
+        lv = self.p.absorb_steady_levels
+        steady = cv2.inRange(
+            cv2.absdiff(band, prev),
+            (0, 0, 0) if band.ndim == 3 else 0,
+            (lv, lv, lv) if band.ndim == 3 else lv,
+        )
+        grow = cv2.bitwise_and(fg[r0:r1], steady)
+        pad = 8  # the robot may have moved a little since the frame its box comes from
+        for x, y, w, h in self.protect_boxes:
+            y0, y1 = max(y - pad, r0) - r0, min(y + h + pad, r1) - r0
+            if y1 > y0:
+                grow[y0:y1, max(x - pad, 0) : x + w + pad] = 0
+        count = self._still_n[r0:r1]
+        cv2.add(count, 1, dst=count, mask=grow)
+        cv2.bitwise_and(count, grow, dst=count)
+        need = min(255, max(1, int(np.ceil(self.p.absorb_s / max(dt_s, 1e-3)))))
+        done = cv2.compare(count, need, cv2.CMP_GE)
+        if cv2.countNonZero(done):
+            np.copyto(self._ref[r0:r1], band, where=(done > 0)[..., None] if band.ndim == 3 else done > 0)
+            count[done > 0] = 0
 
     def apply(self, image: np.ndarray, stamp_ns: int) -> np.ndarray | None:
         """One frame through the model: learn while learning (returns None), else the foreground mask."""

@@ -117,6 +117,11 @@ class DetectorCore:
                 track_id=best.track_id, robot_id=best.robot_id, contact=contact,
                 confidence=best.confidence, confident=best.confident,
             )  # fmt: skip
+        self.background.protect_boxes = [
+            b.bbox
+            for b, t in zip(feats, tracks, strict=True)
+            if t.track_id in {p.track_id for p in picks if p.confident}
+        ]
         det = Detections(
             stamp_ns=stamp_ns, cam_id=self.cfg.cam_id, frame_seq=frame_seq, width=w, height=h,
             model_state="ready", foreground_frac=float(np.count_nonzero(mask)) / (w * h),

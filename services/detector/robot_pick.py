@@ -33,6 +33,10 @@ class PickParams:
     prior: float = 0.3
     """a new track's motion evidence before anything is seen: probably not the robot"""
     keep_bonus: float = 0.05
+    handover_px: float = 20.0
+    handover_s: float = 3.0
+    """a new track within handover_px of where the robot was confidently seen, less than handover_s ago,
+    inherits its evidence (the robot reappearing after a person walked in front of it)"""
     """added to the score of the track picked for this robot in the previous frame (hysteresis)"""
     corr_window_s: float = 4.0
     min_evidence_s: float = 1.5
@@ -82,6 +86,7 @@ class RobotPicker:
         }
         self._ev: dict[tuple[str, int], _Evidence] = {}
         self._last_pick: dict[str, int] = {}
+        self._last_seen: dict[str, tuple[int, tuple[float, float], _Evidence]] = {}
 
     def on_odometry(self, robot_id: str, stamp_ns: int, v_mps: float, omega_radps: float) -> None:
         """Record one odometry sample of a configured robot (others are ignored)."""
@@ -133,6 +138,15 @@ class RobotPicker:
         ev.value += a * (sample - ev.value)
         ev.observed_s = min(ev.observed_s + dt, 10 * self.p.min_evidence_s)
 
+    def _new_evidence(self, rid: str, track: Track, stamp_ns: int) -> _Evidence:
+        seen = self._last_seen.get(rid)
+        if seen is not None:
+            t_ns, (u, v), ev = seen
+            near = np.hypot(track.blob.contact[0] - u, track.blob.contact[1] - v) <= self.p.handover_px
+            if near and stamp_ns - t_ns <= self.p.handover_s * 1e9:
+                return _Evidence(value=ev.value, observed_s=ev.observed_s)
+        return _Evidence(value=self.p.prior)
+
     def pick(
         self,
         tracks: list[Track],
@@ -151,7 +165,9 @@ class RobotPicker:
         for rid in self.robot_ids:
             pred = predictions.get(rid)
             for tr in tracks:
-                ev = self._ev.setdefault((rid, tr.track_id), _Evidence(value=self.p.prior))
+                ev = self._ev.get((rid, tr.track_id))
+                if ev is None:
+                    ev = self._ev[(rid, tr.track_id)] = self._new_evidence(rid, tr, stamp_ns)
                 self._update_evidence(ev, tr, rid, stamp_ns)
                 s = ev.value
                 if pred is not None:
@@ -184,6 +200,9 @@ class RobotPicker:
             conf = float(np.clip(best * margin * seen, 0.0, 1.0))
             taken.add(tid)
             self._last_pick[rid] = tid
+            if conf >= self.p.gate:
+                contact = next(t.blob.contact for t in tracks if t.track_id == tid)
+                self._last_seen[rid] = (stamp_ns, contact, ev)
             picks.append(Pick(rid, tid, best, conf, conf >= self.p.gate))
         per_track = {
             t.track_id: max((scores[(r, t.track_id)] for r in self.robot_ids), default=0.0) for t in tracks

@@ -35,9 +35,9 @@ class Track:
     history: deque[tuple[int, float, float]] = field(default_factory=deque)
     """(stamp_ns, contact u, contact v)"""
 
-    def predict(self, stamp_ns: int) -> tuple[float, float]:
-        """Where the centroid should be at stamp_ns."""
-        dt = (stamp_ns - self.last_ns) / 1e9
+    def predict(self, stamp_ns: int, max_extrapolate_s: float = 0.3) -> tuple[float, float]:
+        """Where the centroid should be at stamp_ns (extrapolated for at most max_extrapolate_s)."""
+        dt = min((stamp_ns - self.last_ns) / 1e9, max_extrapolate_s)
         return (self.blob.centroid[0] + self.velocity[0] * dt, self.blob.centroid[1] + self.velocity[1] * dt)
 
     def image_speed_pxps(self, stamp_ns: int, window_s: float = 0.5) -> float | None:
@@ -76,7 +76,9 @@ class Tracker:
                 dist = float(np.hypot(b.centroid[0] - pu, b.centroid[1] - pv))
                 size = 0.5 * float(np.hypot(tr.blob.bbox[2], tr.blob.bbox[3]))
                 if dist <= self.p.gate_px + size:
-                    pairs.append((dist, bi, tid))
+                    # a blob of very different size is a worse match (merges and splits change the size)
+                    change = abs(float(np.log(max(b.area_px, 1) / max(tr.blob.area_px, 1))))
+                    pairs.append((dist * (1.0 + change), bi, tid))
         pairs.sort()
         assigned: dict[int, Track] = {}
         used: set[int] = set()
@@ -99,7 +101,10 @@ class Tracker:
 
     def _follow(self, tr: Track, b: BlobFeatures, stamp_ns: int) -> Track:
         dt = (stamp_ns - tr.last_ns) / 1e9
-        if dt > 0:
+        ratio = b.area_px / max(tr.blob.area_px, 1)
+        if not 0.7 <= ratio <= 1.4:
+            tr.velocity = (0.0, 0.0)  # a merge or split: the centroid jump is not motion
+        elif dt > 0:
             vu = (b.centroid[0] - tr.blob.centroid[0]) / dt
             vv = (b.centroid[1] - tr.blob.centroid[1]) / dt
             tr.velocity = (0.5 * tr.velocity[0] + 0.5 * vu, 0.5 * tr.velocity[1] + 0.5 * vv)

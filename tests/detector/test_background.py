@@ -144,3 +144,23 @@ def test_slow_uneven_lighting_drift_is_absorbed_where_pixels_stay_background() -
                 last[name] = float((m > 0).mean())
     assert last["update"] < 0.005
     assert last["stale"] > 0.05
+
+
+def test_an_object_left_in_the_scene_is_absorbed_but_a_protected_robot_box_is_not() -> None:
+    rng = np.random.default_rng(5)
+    scene = _textured(6)
+    bg = W4Background(W4Params(train_s=1.0, absorb_s=2.0))
+    fps = 15.0
+    fracs = []
+    for i in range(int(8 * fps)):
+        f = scene.copy()
+        if i >= 20:
+            f[20:50, 20:50] = (20, 220, 20)  # a box put down after training
+            f[60:90, 100:130] = (200, 30, 30)  # the robot, standing still
+        m = bg.apply(_noisy(f, rng), _stamp(i, fps))
+        bg.protect_boxes = [(100, 60, 30, 30)]
+        if m is not None:
+            fracs.append((float((m[20:50, 20:50] > 0).mean()), float((m[60:90, 100:130] > 0).mean())))
+    assert fracs[10][0] > 0.9  # seen as foreground at first
+    assert fracs[-1][0] < 0.05  # absorbed after absorb_s
+    assert fracs[-1][1] > 0.9  # the protected robot stays foreground
