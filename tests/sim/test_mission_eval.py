@@ -1,0 +1,46 @@
+"""The mission harness end to end on the lockstep simulator: the services' cores together, against truth."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+from tests.support import REPO, intercept_argv
+
+
+def test_short_mission_localizes_learns_a_table_and_intercepts_targets(tmp_path):
+    report = tmp_path / "mission.png"
+    out = subprocess.run(
+        intercept_argv(
+            "eval", "mission", "--world", "paper", "--wander-minutes", "2", "--targets", "2",
+            "--target-timeout-s", "60", "--report", str(report), "--json",
+        ),
+        cwd=REPO, capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr[-3000:]
+    result = json.loads(out.stdout)
+    for name in (
+        "success_frac",
+        "final_dist_m_median",
+        "final_dist_m_p95",
+        "coverage_frac",
+        "click_err_m_median",
+        "wall_s",
+        "sim_s",
+    ):
+        assert name in result, name
+    robot = result["per_robot"]["r1"]
+    assert robot["converged_at_s"] is not None and robot["converged_at_s"] < 60
+    assert robot["track_err_m_median"] < 0.1
+    cam = result["per_camera"]["cam0"]
+    assert cam["frames_robot_visible"] > 100
+    assert cam["robot_pick_rate"] > 0.5, cam
+    assert cam["samples"] > 50, cam
+    assert 0.05 < result["coverage_frac"] <= 1.0
+    assert result["click_err_m_median"] is not None and result["click_err_m_median"] < 0.5
+    assert len(result["target_results"]) == 2
+    assert all(
+        t["outcome"] in ("reached", "rejected", "aborted", "timeout") for t in result["target_results"]
+    )
+    assert result["sim_s"] >= 120
+    assert report.exists() and report.stat().st_size > 10_000
