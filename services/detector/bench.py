@@ -106,8 +106,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true", help="print exactly one JSON object")
     ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--train-frames", type=int, default=30, help="frames the W4 model trains on first")
     args = ap.parse_args(argv)
-    out = run(args.frames, args.reps)
+    out = run(args.frames, args.reps, args.train_frames)
     print(json.dumps(out) if args.json else "\n".join(f"{k}: {v}" for k, v in out.items()))
     return 0
 

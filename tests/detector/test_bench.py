@@ -8,7 +8,7 @@ from services.detector import bench
 
 
 def test_bench_prints_one_json_object_with_pipeline_mog2_and_speedup(capsys) -> None:
-    assert bench.main(["--json", "--frames", "8", "--reps", "1"]) == 0
+    assert bench.main(["--json", "--frames", "8", "--reps", "1", "--train-frames", "6"]) == 0
     out = json.loads(capsys.readouterr().out)
     for key in ("pipeline_ms_median", "mog2_ms_median", "speedup_vs_mog2", "peer"):
         assert key in out

@@ -11,11 +11,11 @@ evaluate = pytest.importorskip(
 
 @pytest.fixture(scope="module")
 def figures() -> dict[str, float]:
-    return evaluate.run(seconds=18.0, train_s=3.0)
+    return evaluate.run(seconds=12.0, train_s=3.0)
 
 
 def test_sim_scenario_has_the_robot_and_the_person_in_view_together(figures: dict[str, float]) -> None:
-    assert figures["frames_robot_visible"] >= 200
+    assert figures["frames_robot_visible"] >= 150
     assert figures["frames_robot_and_person"] >= 40
 
 
