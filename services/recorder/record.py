@@ -19,6 +19,7 @@ from pathlib import Path
 
 from schemas.keys import Keys
 from services.recorder.capture import Capture
+from services.recorder.playback import KeyFilter
 from services.recorder.recording import Attachment, Recording, RecordingOptions
 from services.runtime import Bus, BusConfig
 
@@ -101,6 +102,11 @@ def main(argv: list[str]) -> int:
         if not Path(path).is_file():
             print(f"intercept record: --attach {path}: no such file", file=sys.stderr)
             return 2
+    try:
+        KeyFilter(args.keys)  # validates the expressions
+    except Exception as exc:  # noqa: BLE001 - zenoh.ZError: report it, do not trace back
+        print(f"intercept record: --keys: {exc}", file=sys.stderr)
+        return 2
     bus = Bus(BusConfig.from_env())
     key_exprs = args.keys or [bus.keys.everything()]
     capture = build_capture(

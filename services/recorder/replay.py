@@ -17,7 +17,7 @@ import signal
 import sys
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from pathlib import Path
 
 import zenoh
@@ -37,6 +37,8 @@ from services.runtime import Bus, BusConfig
 
 PROGRESS_PERIOD_S = 0.2
 LINGER_S = 0.3
+#: Lateness figures in the summary cover at most this many (the latest) messages.
+LATE_SAMPLES = 100_000
 PREFILL_TIMEOUT_S = 10.0
 #: The first message goes out this long after the read-ahead is full, with nothing else running.
 LEAD_NS = 50_000_000
@@ -222,7 +224,7 @@ def main(argv: list[str]) -> int:
     progress = _Progress((window_last - window_first) / 1e9 / args.rate, enabled=not args.no_progress)
     sent: Counter = Counter()
     dropped: Counter = Counter()
-    late_ns: list[int] = []
+    late_ns: deque[int] = deque(maxlen=LATE_SAMPLES)
     loops = 0
     started = time.monotonic()
     try:
@@ -291,7 +293,7 @@ def _send(publishers: _Publishers, remap: Remap, message: TapeMessage, dropped: 
     return True
 
 
-def _percentile(values: list[int], q: float) -> float:
+def _percentile(values: deque[int], q: float) -> float:
     if not values:
         return 0.0
     ordered = sorted(values)

@@ -141,3 +141,14 @@ def test_bench_recorder_prints_one_json_object_with_its_figures():
     result = json.loads(done.stdout)
     assert result["record_msgs_per_s"] > 0 and result["record_mb_per_s"] > 0
     assert result["peer_msgs_per_s"] > 0 and "mcap" in result["peer"]
+
+
+def test_record_refuses_an_invalid_key_expression(router, tmp_path):
+    done = subprocess.run(
+        intercept_argv("record", "--keys", "intercept/**/**", "--out", str(tmp_path)),
+        cwd=REPO,
+        env=router.env,
+        capture_output=True,
+        timeout=30,
+    )
+    assert done.returncode == 2 and b"--keys" in done.stderr and not list(tmp_path.glob("*.mcap"))

@@ -92,6 +92,9 @@ def _theirs(binary: Path, path: Path) -> dict:
     return out
 
 
+@pytest.mark.timeout(
+    1200
+)  # the first cargo build of the reader takes minutes; later runs reuse var/cargo-target
 def test_rust_mcap_reader_reads_every_message_of_a_live_recording(recorded: Recorded, rust_reader: Path):
     [path] = recorded.files
     ours, theirs = _ours(path), _theirs(rust_reader, path)
