@@ -91,7 +91,9 @@ def test_replay_refuses_bad_arguments_with_a_reason(router, tmp_path):
     assert bad.returncode == 2 and b"expected OLD=NEW" in bad.stderr
 
 
-def test_record_keeps_only_chosen_keys_splits_by_time_and_stops_after_duration(router, bus: Bus, tmp_path):
+def test_record_keeps_only_chosen_keys_splits_by_time_reports_drops_and_stops_after_duration(
+    router, bus: Bus, tmp_path
+):
     out = tmp_path / "rec"
     argv = intercept_argv(
         "record",
@@ -120,14 +122,16 @@ def test_record_keeps_only_chosen_keys_splits_by_time_and_stops_after_duration(r
         frame_pub.put(_frame("cam0", sent))
         sent += 1
         time.sleep(0.05)
+    bus.session.put(KEYS.odom("r2"), b'{"type": "intercept.Odometry/1", "stamp_ns": "yesterday"}')
     out_s, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err.decode()[-2000:]
     summary = json.loads(out_s)
-    assert summary["recorded"] == sent and summary["dropped"] == 0
+    assert summary["recorded"] == sent and summary["dropped"] == 1
+    assert summary["dropped_by_reason"] == {"invalid intercept.Odometry/1": 1}
     assert set(summary["per_key"]) == {KEYS.odom("r1")}
     files = sorted(out.glob("*.mcap"))
     assert len(files) >= 3 and all(f.name.startswith("cli-test-") for f in files)
-    assert b"dropped 0" in err
+    assert b"dropped 1" in err and b"dropped intercept/robot/r2/odom: invalid intercept.Odometry/1" in err
 
 
 def test_bench_recorder_prints_one_json_object_with_its_figures():
