@@ -111,6 +111,7 @@ class Detector:
         self.mask_pub = ctx.publisher(keys.mask(self.cam_id), CameraFrame, kind="frame")
         self.target_pub = ctx.publisher(keys.target(self.cam_id), Target, kind="command")
         self.last_mask_ns: int | None = None
+        self.state = ""
         self.poses: dict[str, PoseEstimate] = {}
         self.pose_lock = threading.Lock()
         self.predicted: dict[str, tuple[int, tuple[float, float], float]] = {}
@@ -128,6 +129,14 @@ class Detector:
             self.ctx.count_drop(key, f"bad frame: {exc}")
             return
         self.det_pub.put(result.detections)
+        state = result.detections.model_state
+        if state != self.state:
+            self.state = state
+            if state == "learning":
+                self.ctx.set_status("degraded", f"learning the background ({self.s.train_s:g} s)")
+            else:
+                self.ctx.set_status("ok")
+                self.ctx.log.info("background model ready")
         for t in result.targets:
             self.target_pub.put(
                 Target(

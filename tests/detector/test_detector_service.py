@@ -99,3 +99,62 @@ def test_detector_service_marks_the_robot_raises_zone_targets_and_relearns(bus, 
         time.sleep(1 / fps)
     wait_for(lambda: len(dets) > n_before and dets[-1].frame_seq >= 103, 10, "detections after relearn")
     assert dets[-1].model_state == "learning"
+
+
+def test_detector_service_uses_the_mapping_store_prediction_to_pick_between_still_blobs(
+    bus, start_service
+) -> None:
+    from schemas.messages import LookupReply, LookupRequest, PoseEstimate
+    from services.runtime.bus import decode, reply
+
+    asked: list[LookupRequest] = []
+
+    def on_query(query) -> None:  # noqa: ANN001 - a zenoh.Query
+        with query:
+            req = decode(LookupRequest, query.payload.to_bytes())
+            asked.append(req)
+            reply(
+                query,
+                LookupReply(
+                    stamp_ns=req.stamp_ns, cam_id="cam4", direction=req.direction, query=req.point, known=True,
+                    point=(121.0, 90.0), uncertainty=4.0, method="test",
+                ),
+            )  # fmt: skip
+
+    bus.queryable_raw(bus.keys.lookup("cam4"), on_query)
+    dets: list[Detections] = []
+    bus.subscribe(bus.keys.detections("cam4"), Detections, lambda m, _k: dets.append(m))
+    start_service("detector", "cam4", config={"robots": ["r1"], "train_s": 1.0, "predict_period_s": 0.2})
+    frame_pub = bus.publisher(bus.keys.frame("cam4"), CameraFrame, kind="frame")
+    rng = np.random.default_rng(3)
+    fps = 15.0
+    t0 = time.time_ns()
+    for i in range(int(5 * fps)):
+        stamp = t0 + int(i * 1e9 / fps)
+        img = np.clip(np.full((H, W, 3), 120, np.float32) + rng.normal(0, 1.5, (H, W, 3)), 0, 255)
+        if i >= 20:  # two still objects: motion cannot tell them apart
+            img[70:90, 30:50] = (30, 40, 200)
+            img[70:90, 110:130] = (30, 40, 200)
+        pix = img.astype(np.uint8)
+        frame_pub.put(
+            CameraFrame(stamp_ns=stamp, cam_id="cam4", seq=i, width=W, height=H, pixel_format=PixelFormat.BGR8,
+                        pixels=pix.tobytes())
+        )  # fmt: skip
+        bus.put(
+            bus.keys.odom("r1"),
+            Odometry(stamp_ns=stamp, robot_id="r1", x_m=1, y_m=2, theta_rad=0, v_mps=0, omega_radps=0),
+        )
+        if i % 3 == 0:
+            bus.put(
+                bus.keys.pose("r1"),
+                PoseEstimate(stamp_ns=stamp, robot_id="r1", map_id="m", x_m=1.0, y_m=2.0, theta_rad=0.0,
+                             covariance=(0.01, 0, 0, 0, 0.01, 0, 0, 0, 0.01), converged=True, confidence=0.9,
+                             n_particles=100),
+            )  # fmt: skip
+        time.sleep(1 / fps)
+    wait_for(lambda: dets and dets[-1].frame_seq >= int(5 * fps) - 5, 10, "detections of the last frames")
+    assert asked and asked[-1].direction == "ground_to_pixel" and asked[-1].point == (1.0, 2.0)
+    last = dets[-1]
+    assert len(last.blobs) == 2 and last.robot is not None and last.robot.confident
+    picked = next(b for b in last.blobs if b.track_id == last.robot.track_id)
+    assert picked.bbox[0] >= 100  # the blob at the predicted pixel, not the other one

@@ -142,3 +142,15 @@ def test_core_refuses_frames_out_of_order_and_relearns_on_a_new_resolution() -> 
         core.step(_scene(rng, None), 5, 99)
     res = core.step(np.zeros((60, 80, 3), np.uint8), int(20e8), 100)
     assert res.detections.model_state == "learning"
+
+
+def test_core_works_on_grey_frames_too() -> None:
+    rng = np.random.default_rng(2)
+    core = DetectorCore(DetectorConfig(cam_id="cam0", w4=W4Params(train_s=1.0)))
+    last = None
+    for i in range(40):
+        img = _scene(rng, 60.0 if i >= 20 else None)[:, :, 1].copy()
+        last = core.step(img, int(i * 1e9 / FPS), i)
+    assert last.detections.model_state == "ready"
+    assert len(last.detections.blobs) == 1
+    assert last.detections.blobs[0].bbox[:2] == (60, 60)
