@@ -51,7 +51,7 @@ people:
 robots:
   - id: r1
     model: p3dx
-    start: [1.0, 1.0, 0.0]
+    start: [1.4, 1.3, 0.0]   # fully in the camera's view
     port: 8101
     odometry_error: {left_wheel_scale: 1.006, right_wheel_scale: 0.996, track_scale: 1.015, slip_sigma: 0.01}
     color_bgr: [30, 40, 200]

@@ -110,7 +110,7 @@ def test_vel_and_rvel_drive_the_robot_and_sips_report_it(served_robot):
         assert moving.lvel > moving.rvel, "turning clockwise: left wheel faster"
         with sim.lock:
             pose = sim.true_pose("r1")
-        assert pose[0] > 1.1 and pose[2] < 0
+        assert pose[0] > sim.world.robots[0].start[0] + 0.1 and pose[2] < 0
     finally:
         sock.close()
 

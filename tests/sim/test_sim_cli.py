@@ -10,6 +10,7 @@ import cv2
 
 from schemas.messages import TruthPeople, TruthRobot
 from sim import bench, cli
+from sim.world import load_world
 from tests.sim.arcos_client import cmd_int, connect_and_open, decode_sip
 from tests.support import free_port_number
 
@@ -68,6 +69,10 @@ def test_runner_serves_each_camera_as_mjpeg_of_the_configured_size():
         assert got[0].shape == (480, 640, 3)
 
 
+def runner_world_start(name: str) -> tuple[float, float, float]:
+    return load_world(name).robots[0].start
+
+
 def test_runner_publishes_ground_truth_on_the_bus(router, bus):
     robots: list[TruthRobot] = []
     people: list[TruthPeople] = []
@@ -79,7 +84,8 @@ def test_runner_publishes_ground_truth_on_the_bus(router, bus):
             time.sleep(0.05)
     assert len(robots) >= 3 and people, "no truth within 10 s"
     first = robots[0]
-    assert (first.robot_id, first.x_m, first.y_m) == ("r1", 1.0, 1.0)
+    start = runner_world_start("paper")
+    assert (first.robot_id, first.x_m, first.y_m) == ("r1", start[0], start[1])
     assert robots[-1].stamp_ns > first.stamp_ns
 
 
