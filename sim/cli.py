@@ -212,8 +212,8 @@ def main(argv: list[str] | None = None) -> int:
     )  # fmt: skip
     try:
         runner.start()
-    except OSError as exc:
-        log.error("%s", exc)
+    except Exception as exc:  # a busy port, an unreachable router: say which and exit
+        log.error("simulator did not start: %s", exc)
         return 1
     for rid, port in runner.ports.items():
         print(f"robot {rid}: ARCOS tcp/{args.host}:{port}", flush=True)

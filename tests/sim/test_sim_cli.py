@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import socket
 import threading
 import time
 
@@ -94,3 +95,12 @@ def test_bench_reports_render_time_and_lockstep_speedup(capsys):
     result = json.loads(capsys.readouterr().out)
     assert result["render_ms_median"] > 0 and result["lockstep_speedup"] > 1
     assert "peer" in result
+
+
+def test_sim_command_exits_with_an_error_when_a_robot_port_is_taken():
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen(1)
+        port = taken.getsockname()[1]
+        argv = ["--world", "paper", "--port-base", str(port), "--no-cameras", "--duration", "0.5"]
+        assert cli.main(argv) == 1
