@@ -411,7 +411,7 @@ def bench_render(world: World, cam_index: int = 0, frames: int = 90) -> dict[str
     """Time `render` (and JPEG encoding) of one camera of `world` with its robots moving near their start
     poses and its people walking (those off stage are put at their path's mean point).
 
-    Returns render_ms_median, render_ms_p90 (wall clock), render_cpu_ms_median (this thread's CPU time:
+    Returns render_ms_median, render_ms_p90 (wall clock), render_cpu_ms_median (this process's CPU time:
     what the frame costs when other processes compete for the cores), encode_ms_median, precompute_s,
     width, height.
     """
@@ -435,9 +435,9 @@ def bench_render(world: World, cam_index: int = 0, frames: int = 90) -> dict[str
         for p in world.people:  # keep everyone on stage: a walking person is part of the load measured
             if people[p.name] is None:
                 people[p.name] = tuple(np.mean(p.path, axis=0))
-        a, a_cpu = time.perf_counter(), time.thread_time()
+        a, a_cpu = time.perf_counter(), time.process_time()
         frame = renderer.render(t_s, bodies, people)
-        b, b_cpu = time.perf_counter(), time.thread_time()
+        b, b_cpu = time.perf_counter(), time.process_time()
         renderer.encode_jpeg(frame.image_bgr)
         c = time.perf_counter()
         render_ms.append((b - a) * 1e3)
