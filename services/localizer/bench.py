@@ -3,7 +3,9 @@
 The map is a 10 × 10 m room with interior walls and furniture (BENCH_MAP). Readings are the exact ray-cast
 ranges of the 8 front sonars from a fixed true pose, so the cloud goes from uniform to concentrated during a
 run, as in use. One update = drift + update + estimate + resample + diffuse (`ParticleFilter.step`).
-Rates are the best of `--repeats` timed runs (wall clock), since the machine is shared.
+Rates are the best of `--repeats` timed runs, per wall-clock second (the named figures) and per CPU second
+of this process (`*_per_cpu_s`: what one free core does, when the machine is shared and busy).
+The default profile fires all 16 sonars per update (16 rays per particle instead of 8).
 """
 
 from __future__ import annotations
@@ -37,23 +39,28 @@ BENCH_MAP = PriorMap(
 TRUE_POSE = np.array([[4.2, 5.1, 0.6]])
 
 
-def updates_per_s(profile: str, caster: str, n: int, updates: int, repeats: int, cache_dir: str) -> float:
-    """Best rate of `repeats` runs of `updates` filter cycles with n particles."""
+def updates_per_s(
+    profile: str, caster: str, n: int, updates: int, repeats: int, cache_dir: str
+) -> tuple[float, float]:
+    """Best rate of `repeats` runs of `updates` filter cycles with n particles: (per wall s, per CPU s)."""
     robot = robot_model("p3dx")
     config = profile_config(profile, caster=caster, n_particles=n)
     ray_caster = make_caster(BENCH_MAP, robot, config, cache_dir)
     free = FreeSpace(BENCH_MAP, clearance_m=config.free_clearance_m)
-    mounts = np.array([(s.x_m, s.y_m, s.heading_rad) for s in robot.front_sonars()])
-    best = 0.0
+    sonars = robot.front_sonars() if config.sonar_set == "front" else robot.sonars
+    mounts = np.array([(s.x_m, s.y_m, s.heading_rad) for s in sonars])
+    best_wall = best_cpu = 0.0
     for r in range(repeats):
         pf = ParticleFilter(config, free, ray_caster, np.random.default_rng(r))
         ranges = pf.expected_ranges(TRUE_POSE, mounts)[0]
         pf.step((0.0, 0.0, 0.0), mounts, ranges)  # warm-up
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(updates):
             pf.step((0.02, 0.0, 0.01), mounts, ranges)
-        best = max(best, updates / (time.perf_counter() - t0))
-    return best
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        best_wall = max(best_wall, updates / wall)
+        best_cpu = max(best_cpu, updates / max(cpu, 1e-9))
+    return best_wall, best_cpu
 
 
 def run(repeats: int = 3, cache_dir: str | None = None) -> dict:
@@ -71,15 +78,20 @@ def run(repeats: int = 3, cache_dir: str | None = None) -> dict:
         xy = FreeSpace(BENCH_MAP).sample(rng, 20_000)
         exact = ExactCaster(BENCH_MAP.segments(), robot.sonar_max_range_m)
         err = np.abs(table.cast(xy[:, 0], xy[:, 1], xy[:, 2]) - exact.cast(xy[:, 0], xy[:, 1], xy[:, 2]))
+        figures = {
+            "n1000_table": ("paper", "table", 1000, 200),
+            "n1000_exact": ("paper", "exact", 1000, 60),
+            "n100000_table": ("paper", "table", 100_000, 5),
+            "default_profile_n1000_table": ("default", "table", 1000, 200),
+            "default_profile_n3000_table": ("default", "table", 3000, 100),
+        }
+        result: dict[str, object] = {}
+        for name, (profile, kind, n, updates) in figures.items():
+            wall, cpu = updates_per_s(profile, kind, n, updates, repeats, cache)
+            result[f"{name}_updates_per_s"] = round(wall, 1)
+            result[f"{name}_updates_per_cpu_s"] = round(cpu, 1)
         return {
-            "n1000_table_updates_per_s": round(updates_per_s("paper", "table", 1000, 200, repeats, cache), 1),
-            "n1000_exact_updates_per_s": round(updates_per_s("paper", "exact", 1000, 60, repeats, cache), 1),
-            "n100000_table_updates_per_s": round(
-                updates_per_s("paper", "table", 100_000, 5, repeats, cache), 2
-            ),
-            "default_profile_n1000_table_updates_per_s": round(
-                updates_per_s("default", "table", 1000, 200, repeats, cache), 1
-            ),
+            **result,
             "table_mb": round(table.nbytes / 1e6, 2),
             "table_build_s": round(build_s, 2),
             "table_grid": f"{table.spec.nx}x{table.spec.ny}x{table.spec.n_theta} uint16 mm "

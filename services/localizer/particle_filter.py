@@ -246,17 +246,7 @@ class ParticleFilter:
     # ------------------------------------------------------------------------------------------ update
     def expected_ranges(self, poses: np.ndarray, mounts: np.ndarray) -> np.ndarray:
         """Ray-cast ranges (P, B) for poses (P, 3) and sonar mounting poses (B, 3) in the robot frame."""
-        b = len(mounts)
-        # [x, y, cos θ, sin θ] @ M gives every sonar's map position in one product.
-        m = np.zeros((4, 2 * b))
-        m[0, :b] = 1.0
-        m[1, b:] = 1.0
-        m[2, :b], m[2, b:] = mounts[:, 0], mounts[:, 1]
-        m[3, :b], m[3, b:] = -mounts[:, 1], mounts[:, 0]
-        th = poses[:, 2]
-        th32 = th.astype(np.float32)
-        pos = np.column_stack([poses[:, 0], poses[:, 1], np.cos(th32), np.sin(th32)]) @ m
-        return self.caster.cast(pos[:, :b], pos[:, b:], th[:, None] + mounts[:, 2])
+        return self.caster.cast_poses(poses, mounts)
 
     def update(self, mounts: np.ndarray, ranges_m: np.ndarray) -> float:
         """Weight particles by the sonar readings; returns the mean per-beam likelihood (for recovery)."""

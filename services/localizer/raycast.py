@@ -38,6 +38,17 @@ class Caster(Protocol):
         """Ranges in metres (clipped to `max_range_m`) for sensor poses given as equal-shaped arrays."""
         ...
 
+    def cast_poses(self, poses: np.ndarray, mounts: np.ndarray) -> np.ndarray:
+        """Ranges (P, B) for robot poses (P, 3) and sensor mounting poses (B, 3) in the robot frame."""
+        ...
+
+
+def sensor_poses(poses: np.ndarray, mounts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Map-frame sensor positions and headings (P, B) for robot poses (P, 3) and mounts (B, 3)."""
+    x, y, th = poses[:, 0:1], poses[:, 1:2], poses[:, 2:3]
+    c, s = np.cos(th), np.sin(th)
+    return x + c * mounts[:, 0] - s * mounts[:, 1], y + s * mounts[:, 0] + c * mounts[:, 1], th + mounts[:, 2]
+
 
 def segment_factors(segments: np.ndarray) -> np.ndarray:
     """Per-segment factors of the ray–segment cross products, (3·S, 6) float32 (see `cast_rays`)."""
@@ -95,7 +106,9 @@ def cast_rays(
         rays = np.stack([np.ones_like(dx), px[sl], py[sl], dx, dy, px[sl] * dy - py[sl] * dx]).astype(
             np.float32
         )
-        prod = factors @ rays  # (3·S, rays): t numerators, u numerators, denominators
+        # (3·S, rays): t numerators, u numerators, denominators. einsum, not @: BLAS threads on these thin
+        # products cost 5x the CPU on a busy machine.
+        prod = np.einsum("ij,jk->ik", factors, rays)
         t, u, inv_den = prod[:n_seg], prod[n_seg : 2 * n_seg], prod[2 * n_seg :]
         with np.errstate(divide="ignore", invalid="ignore"):
             np.reciprocal(inv_den, out=inv_den)
@@ -152,6 +165,10 @@ class ExactCaster:
             axis=-1
         )
         return np.minimum(ranges, self.max_range_m)
+
+    def cast_poses(self, poses: np.ndarray, mounts: np.ndarray) -> np.ndarray:
+        """Ranges (P, B) from each robot pose's sensors."""
+        return self.cast(*sensor_poses(poses, mounts))
 
 
 @dataclass(frozen=True)
@@ -285,3 +302,31 @@ class TableCaster:
             np.remainder(k, s.n_theta, out=k)
         idx = fx.astype(np.intp) * (s.ny * s.n_theta) + fy.astype(np.intp) * s.n_theta + k
         return self._flat[idx] * np.float32(0.001)
+
+    def cast_poses(self, poses: np.ndarray, mounts: np.ndarray) -> np.ndarray:
+        """Ranges (P, B) from each robot pose's sensors: `cast` fused with the mounting transform, in grid
+        units and float32 / int32 (the hot path: ~10x fewer passes over memory than the general route)."""
+        s = self.spec
+        f32 = np.float32
+        th = poses[:, 2].astype(f32)
+        c, sn = np.cos(th)[:, None], np.sin(th)[:, None]
+        mx = (mounts[:, 0] * self._inv_res).astype(f32)
+        my = (mounts[:, 1] * self._inv_res).astype(f32)
+        gx = ((poses[:, 0] - s.x0_m) * self._inv_res + 0.5).astype(f32)[:, None] + c * mx - sn * my
+        gy = ((poses[:, 1] - s.y0_m) * self._inv_res + 0.5).astype(f32)[:, None] + sn * mx + c * my
+        np.clip(gx, 0, s.nx - 1, out=gx)
+        np.clip(gy, 0, s.ny - 1, out=gy)
+        gk = (th * f32(self._theta_scale) + f32(0.5 + 64 * s.n_theta))[:, None] + (
+            mounts[:, 2] * self._theta_scale
+        ).astype(f32)
+        k = gk.astype(np.int32)
+        if self._theta_mask:
+            np.bitwise_and(k, self._theta_mask, out=k)
+        else:
+            np.remainder(k, s.n_theta, out=k)
+        idx = gx.astype(np.int32)
+        idx *= s.ny
+        idx += gy.astype(np.int32)
+        idx *= s.n_theta
+        idx += k
+        return np.take(self._flat, idx) * f32(0.001)

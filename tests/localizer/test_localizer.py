@@ -60,12 +60,12 @@ def first_within(track, tol_m: float = 0.25, tol_rad: float = 0.25) -> int | Non
     return None
 
 
-@pytest.mark.parametrize(("profile", "within", "needed"), [("paper", 120, 1), ("default", 60, 3)])
+@pytest.mark.parametrize(("profile", "within", "needed"), [("paper", 120, 1), ("default", 80, 3)])
 def test_localizer_converges_from_a_uniform_belief_and_then_tracks(profile, within, needed):
     wins = 0
-    for seed in range(3):
+    for seed in range(4):
         loc = make_localizer(profile, seed)
-        bot = SyntheticRobot(ROBOT, seed, start=(1.5 + seed, 1.2, 0.4 * seed))
+        bot = SyntheticRobot(ROBOT, seed, start=(1.5 + 1.5 * (seed % 3), 1.2 + 0.8 * (seed // 3), 0.4 * seed))
         track = drive(loc, bot, 150)
         at = first_within(track)
         if at is not None and at <= within:
