@@ -45,7 +45,7 @@ class W4Params:
     gain_grid_px: int = 8
     """the gain is estimated on every n-th pixel in both directions"""
     update_tau_s: float = 30.0
-    update_bands: int = 16
+    update_bands: int = 32
     absorb_s: float = 60.0
     """a foreground pixel that has not changed for this long becomes background (0 disables)"""
     absorb_steady_levels: float = 12.0
