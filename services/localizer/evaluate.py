@@ -56,8 +56,8 @@ class Episode:
 def wander_command(ranges: dict[int, float], rng: np.random.Generator, state: dict) -> tuple[float, float]:
     """Reactive wander on the 8 front sonars: drive on, veer from the nearer side, turn away when blocked.
 
-    A blocked robot turns one way (away from the nearer side) until the way ahead is clear, then a little
-    more, so it does not dither in a corner.
+    A blocked robot (< 0.6 m ahead) turns in place, keeping the direction it chose (away from the nearer
+    side) while blocked; if the view ahead opens to >= 0.9 m during the turn it turns on for 0.2-1 s more.
     """
     r = {i: ranges.get(i, 5.0) for i in range(8)}
     front = min(r[3], r[4], r[2] * 1.3, r[5] * 1.3)
