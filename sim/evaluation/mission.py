@@ -609,7 +609,22 @@ def main(argv: list[str]) -> int:
     )
     p.add_argument("--no-report", action="store_true", help="write no PNG")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument(
+        "--over-bus",
+        action="store_true",
+        help="every service as its own process on a zenoh router, in real time (wander minutes are wall minutes)",
+    )
     args = p.parse_args(argv)
+    if args.over_bus:
+        from sim.evaluation.over_bus import run_over_bus
+
+        runs = [
+            run_over_bus(args.world, s, args.wander_minutes, args.targets, args.target_timeout_s)
+            for s in range(args.seed, args.seed + args.seeds)
+        ]
+        out = runs[0] if len(runs) == 1 else aggregate(runs)
+        print(json.dumps(out) if args.json else json.dumps(out, indent=2))
+        return 0
     runs = []
     for seed in range(args.seed, args.seed + args.seeds):
         world_name = Path(args.world).stem if Path(args.world).suffix else args.world
@@ -636,7 +651,12 @@ def main(argv: list[str]) -> int:
 def aggregate(runs: list[dict]) -> dict:
     """Several seeds: the headline figures pooled over runs, and each run's own."""
     succ = [t["success"] for r in runs for t in r["target_results"]]
-    dists = [t["final_dist_m"] for r in runs for t in r["target_results"] if t["outcome"] != "rejected"]
+    dists = [
+        t["final_dist_m"]
+        for r in runs
+        for t in r["target_results"]
+        if t["outcome"] != "rejected" and t["final_dist_m"] is not None
+    ]
     return {
         "world": runs[0]["world"],
         "seeds": [r["seed"] for r in runs],
@@ -644,12 +664,17 @@ def aggregate(runs: list[dict]) -> dict:
         "success_frac": _frac(succ),
         "final_dist_m_median": _q(dists, 50),
         "final_dist_m_p95": _q(dists, 95),
-        "coverage_frac": round(float(np.mean([r["coverage_frac"] for r in runs])), 4),
+        "coverage_frac": _q([r.get("coverage_frac") for r in runs if r.get("coverage_frac") is not None], 50),
         "click_err_m_median": _q(
-            [r["click_err_m_median"] for r in runs if r["click_err_m_median"] is not None], 50
+            [r["click_err_m_median"] for r in runs if r.get("click_err_m_median") is not None], 50
         ),
         "click_err_buckets_m_median": _q(
-            [r["click_err_buckets_m_median"] for r in runs if r["click_err_buckets_m_median"] is not None], 50
+            [
+                r["click_err_buckets_m_median"]
+                for r in runs
+                if r.get("click_err_buckets_m_median") is not None
+            ],
+            50,
         ),
         "wall_s": round(sum(r["wall_s"] for r in runs), 2),
         "sim_s": round(sum(r["sim_s"] for r in runs), 1),
