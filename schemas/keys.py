@@ -87,6 +87,10 @@ class Keys:
         chunk = "all" if robot == "*" else _chunk(robot, "robot id", wildcard_ok=False)
         return self._k("robot", chunk, "estop")
 
+    def estop_any(self) -> str:
+        """Every robot's e-stop key, the all-robots channel included (a pattern, for access rules)."""
+        return self._k("robot", "*", "estop")
+
     def estop_listen(self, robot: str) -> list[str]:
         """The keys a robot's bridge listens on for e-stop: its own and the all-robots channel."""
         return [self.estop(robot), self.estop("*")]

@@ -36,6 +36,11 @@ def _parser() -> argparse.ArgumentParser:
         description="Drive a robot to any pixel of an uncalibrated camera. See README.md.",
     )
     p.add_argument("--log-level", default="INFO", help="logging level (default INFO)")
+    p.add_argument(
+        "--insecure",
+        action="store_true",
+        help="allow plain TCP (no TLS, no access control) off loopback; sets INTERCEPT_INSECURE=1",
+    )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     up = sub.add_parser("up", help="start a deployment manifest (default deploy/sim.yaml)")
@@ -87,6 +92,11 @@ def _parser() -> argparse.ArgumentParser:
         b.add_argument("part", choices=[*table, "all"])
         b.add_argument("args", nargs=argparse.REMAINDER, help="the part's own options")
 
+    dp = sub.add_parser(
+        "deploy", help="deployment across hosts: certs, router configs (see deploy/README.md)"
+    )
+    dp.add_argument("args", nargs=argparse.REMAINDER, help="`intercept deploy --help`")
+
     for name in ("record", "replay"):
         r = sub.add_parser(name, help=f"{name} bus traffic (MCAP)")
         r.add_argument("args", nargs=argparse.REMAINDER)
@@ -104,6 +114,10 @@ def run_cli(argv: list[str]) -> int:
         return _call_part(*direct)
     args = _parser().parse_args(argv)
     configure_logging(args.log_level)
+    if args.insecure:
+        import os
+
+        os.environ["INTERCEPT_INSECURE"] = "1"  # children (launcher, services) inherit it
     handler = _COMMANDS[args.command]
     try:
         return handler(args)
@@ -238,10 +252,15 @@ def _replay(args: argparse.Namespace) -> int:
     return _call_part(_PART_COMMANDS["replay"], args.args)
 
 
+def _deploy(args: argparse.Namespace) -> int:
+    return _call_part(_PART_COMMANDS["deploy"], args.args)
+
+
 _PART_COMMANDS = {
     "sim": "sim.cli",
     "record": "services.recorder.record",
     "replay": "services.recorder.replay",
+    "deploy": "services.deploy.cli",
 }
 
 
@@ -270,4 +289,5 @@ _COMMANDS = {
     "eval": lambda a: _bench_or_eval(EVALS, a),
     "record": _record,
     "replay": _replay,
+    "deploy": _deploy,
 }

@@ -110,6 +110,10 @@ class Bus:
         self.published = 0
         self._lock = threading.Lock()
         self._entities: list = []
+        try:
+            self.config.check_security("bus")
+        except (ValueError, RuntimeError) as exc:  # InsecureError, unusable TLS files
+            raise BusError(str(exc)) from None
         self.session = _open_with_retry(self.config, open_timeout_s)
 
     # ------------------------------------------------------------------ publish

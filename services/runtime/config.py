@@ -21,7 +21,11 @@ DEPLOY_DIR = Path(__file__).resolve().parents[2] / "deploy"
 
 class BusConfig(BaseSettings):
     """How to reach the bus. Environment: INTERCEPT_ZENOH_MODE, INTERCEPT_ZENOH_CONNECT (comma-separated),
-    INTERCEPT_ZENOH_LISTEN, INTERCEPT_ZENOH_CONFIG (a JSON5 file used as the base), INTERCEPT_PREFIX."""
+    INTERCEPT_ZENOH_LISTEN, INTERCEPT_ZENOH_CONFIG (a JSON5 file used as the base), INTERCEPT_PREFIX.
+
+    Security profile (services/runtime/security.py): INTERCEPT_TLS_DIR (certificates from `intercept deploy
+    certs`: mutual TLS), INTERCEPT_IDENTITY (whose certificate; a service defaults to `<service>-<id>`),
+    INTERCEPT_INSECURE=1 (allow plain TCP off loopback; refused otherwise)."""
 
     model_config = SettingsConfigDict(env_prefix="INTERCEPT_", extra="ignore")
 
@@ -30,6 +34,9 @@ class BusConfig(BaseSettings):
     zenoh_listen: list[str] = Field(default_factory=list)
     zenoh_config: Path | None = None
     prefix: str = DEFAULT_PREFIX
+    tls_dir: Path | None = None
+    identity: str | None = None
+    insecure: bool = False
 
     @classmethod
     def from_env(cls, **overrides: object) -> BusConfig:
@@ -52,7 +59,37 @@ class BusConfig(BaseSettings):
             ("scouting/gossip/enabled", False),
         ):
             cfg.insert_json5(key, json.dumps(value))
+        tls = self.tls_files()
+        if tls is not None:
+            cfg.insert_json5("transport/link/tls", json.dumps(tls.connect_json()))
         return cfg
+
+    def tls_files(self):  # -> TlsFiles | None
+        """This process's TLS files (None without INTERCEPT_TLS_DIR); raises ValueError if unusable."""
+        from services.runtime.security import TlsFiles
+
+        if self.tls_dir is None:
+            return None
+        if not self.identity:
+            raise ValueError("INTERCEPT_TLS_DIR is set but not INTERCEPT_IDENTITY (e.g. operator-alice)")
+        files = TlsFiles.in_dir(self.tls_dir, self.identity)
+        missing = files.missing()
+        if missing:
+            raise ValueError(f"TLS files missing for {self.identity}: {', '.join(map(str, missing))}")
+        return files
+
+    def with_identity(self, identity: str) -> BusConfig:
+        """This profile with `identity` as the default identity (an explicit INTERCEPT_IDENTITY wins)."""
+        return self if self.identity else self.model_copy(update={"identity": identity})
+
+    def check_security(self, what: str) -> str:
+        """Refuse plain endpoints off loopback (unless insecure); log the mode in one line (see security.py)."""
+        from services.runtime.security import check_transport
+
+        tls = self.tls_files()
+        return check_transport(
+            what, [*self.zenoh_connect, *self.zenoh_listen], tls is not None, self.insecure, self.identity
+        )
 
     def child_env(self) -> dict[str, str]:
         """Environment variables that give a child process this same bus."""
@@ -64,4 +101,8 @@ class BusConfig(BaseSettings):
         }
         if self.zenoh_config is not None:
             env["INTERCEPT_ZENOH_CONFIG"] = str(self.zenoh_config)
+        if self.tls_dir is not None:
+            env["INTERCEPT_TLS_DIR"] = str(self.tls_dir)
+        if self.insecure:
+            env["INTERCEPT_INSECURE"] = "1"
         return env

@@ -61,6 +61,8 @@ class BusSpec(BaseModel):
     connect: list[str] = Field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
     prefix: str = "intercept"
     zenoh_config: str | None = None
+    #: Certificates from `intercept deploy certs`: every service connects with mutual TLS as `<service>-<id>`.
+    tls_dir: str | None = None
 
 
 class Manifest(BaseModel):
@@ -131,6 +133,7 @@ class Launcher:
             zenoh_connect=manifest.bus.connect,
             prefix=manifest.bus.prefix,
             zenoh_config=Path(manifest.bus.zenoh_config) if manifest.bus.zenoh_config else None,
+            tls_dir=Path(manifest.bus.tls_dir) if manifest.bus.tls_dir else None,
         )
         base_env = {**os.environ, **bus.child_env(), "PYTHONUNBUFFERED": "1"}
         self.children = [

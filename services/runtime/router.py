@@ -5,12 +5,14 @@ from __future__ import annotations
 import json
 import logging
 import signal
+import sys
 import threading
 from pathlib import Path
 
 import zenoh
 
 from services.runtime.config import DEPLOY_DIR
+from services.runtime.security import InsecureError, check_router_config, insecure_from_env
 
 DEFAULT_ROUTER_CONFIG = DEPLOY_DIR / "zenoh" / "router.json5"
 log = logging.getLogger("intercept.router")
@@ -30,6 +32,12 @@ def router_config(config_path: Path | None = None, listen: list[str] | None = No
 def run_router(config_path: Path | None = None, listen: list[str] | None = None) -> int:
     """Run the router until SIGINT/SIGTERM."""
     cfg = router_config(config_path, listen)
+    try:
+        check_router_config(cfg, insecure_from_env())
+    except InsecureError as exc:
+        log.error("%s", exc)
+        print(f"intercept router: {exc}", file=sys.stderr, flush=True)
+        return 2
     session = zenoh.open(cfg)
     endpoints = json.loads(cfg.get_json("listen/endpoints") or "[]")
     log.info("zenoh router %s listening on %s", session.zid(), ", ".join(endpoints))

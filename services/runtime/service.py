@@ -64,7 +64,7 @@ def run_service(
     adapter = load_adapter(name)
     service = getattr(adapter, "SERVICE", name)
     settings = adapter.Settings.load(service, config_path, values)
-    bus = Bus(bus_config or BusConfig.from_env())
+    bus = Bus(bus_config or BusConfig.from_env().with_identity(f"{service}-{instance_id}"))
     ctx = ServiceContext(service, instance_id, bus)
 
     def on_signal(signum: int, _frame: object) -> None:

@@ -1,0 +1,1 @@
+"""Deployment tooling: certificates, access-control and router configs for a site (`intercept deploy ...`)."""
