@@ -12,6 +12,7 @@ shadowed, blurred), the depth map, the floor point of every pixel and the rays; 
 from __future__ import annotations
 
 import math
+import threading
 from collections import OrderedDict
 from dataclasses import dataclass, replace
 
@@ -65,6 +66,7 @@ class StaticScene:
 
 
 _CACHE: OrderedDict[tuple, StaticScene] = OrderedDict()
+_CACHE_LOCK = threading.Lock()
 
 
 def static_scene(world: World, spec: CameraSpec, supersample: int = 2) -> StaticScene:
@@ -74,13 +76,15 @@ def static_scene(world: World, spec: CameraSpec, supersample: int = 2) -> Static
         spec.model_dump_json(exclude={"noise_sigma", "jpeg_quality", "fps"}),
         max(1, int(supersample)),
     )
-    scene = _CACHE.get(key)
+    with _CACHE_LOCK:
+        scene = _CACHE.get(key)
     if scene is None:
-        scene = _Caster(world, spec).cast_all(key[2])
-        _CACHE[key] = scene
+        scene = _Caster(world, spec).cast_all(key[2])  # outside the lock: cameras cast in parallel
+    with _CACHE_LOCK:
+        scene = _CACHE.setdefault(key, scene)
+        _CACHE.move_to_end(key)
         while len(_CACHE) > STATIC_CACHE_SIZE:
             _CACHE.popitem(last=False)
-    _CACHE.move_to_end(key)
     return scene
 
 
