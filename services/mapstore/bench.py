@@ -120,7 +120,7 @@ def run(minutes: float = 5.0, batch: int = 256, bus_queries: int = 300, with_bus
         rate_each, other = _ingest_rate(d / "each.db", each, 1, "FULL")
         other.store.close()
         t0 = time.perf_counter()
-        ms.tables["cam0"].refit()
+        ms.refit_all()
         refit_s = time.perf_counter() - t0
         table = ms.tables["cam0"]
         uv_floor, _ = synthetic.floor_pixels(cam, 4)

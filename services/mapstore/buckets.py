@@ -1,11 +1,10 @@
 """The published method's table: a grid of i × j pixel buckets, each a running average of ground x, y.
 
 Lookup (pixel → ground) is the average of all non-empty buckets within `radius_px` (20 px) of the pixel; no
-answer when there is none. Each bucket keeps the sums of the robot centres and radii it received, so the
-near-edge shift (see `direction.py`) can be re-derived when the table's direction estimate improves:
-bucket mean = Σcentre / n + (Σradius / n) · n̂(bucket).
+answer when there is none. The samples' ground points are the near-edge points (see `direction.py`); when the
+table's direction estimate changes, the table rebuilds the grid from the sample file.
 
-Memory is fixed by the image size: 68 bytes per bucket (count, sums, n̂, three disc sums), e.g. 21 MB for a
+Memory is fixed by the image size: 44 bytes per bucket (count, two sums, three disc sums), e.g. 13.5 MB for a
 640 × 480 camera at 1 px buckets, whatever the number of samples.
 """
 
@@ -16,8 +15,6 @@ import math
 import cv2
 import numpy as np
 from scipy.spatial import cKDTree
-
-from services.mapstore.direction import DirectionField
 
 
 class BucketGrid:
@@ -30,11 +27,9 @@ class BucketGrid:
         self.radius_px = radius_px
         shape = (self.rows, self.cols)
         self.count = np.zeros(shape, dtype=np.int32)
-        self.sum_c = np.zeros((*shape, 2))
-        self.sum_r = np.zeros(shape)
-        self.n_hat = np.zeros((*shape, 2))
+        self.sum_g = np.zeros((*shape, 2))
         # disc[:, r, c] = sums over the buckets within the radius of bucket (r, c) of: non-empty indicator,
-        # mean x, mean y. Kept current on every add (a disc-shaped stamp), so a lookup is three reads.
+        # mean x, mean y. A lookup is three reads.
         rb = radius_px / bucket_px
         self._reach = int(math.floor(rb))
         d = np.arange(-self._reach, self._reach + 1, dtype=float)
@@ -54,56 +49,51 @@ class BucketGrid:
         return r, c
 
     def _mean(self, r: int, c: int) -> tuple[float, float]:
-        n = self.count[r, c]
+        n = int(self.count[r, c])
         if n == 0:
             return 0.0, 0.0
-        k = self.sum_r[r, c] / n
-        return (
-            self.sum_c[r, c, 0] / n + k * self.n_hat[r, c, 0],
-            self.sum_c[r, c, 1] / n + k * self.n_hat[r, c, 1],
-        )
+        gx, gy = self.sum_g[r, c].tolist()
+        return gx / n, gy / n
 
-    def add(self, u: float, v: float, centre_x: float, centre_y: float, radius_m: float) -> None:
-        """Add one sample (contact pixel, robot centre, robot radius) to its bucket's running average."""
+    def add(self, u: float, v: float, ground_x: float, ground_y: float) -> None:
+        """Add one sample (contact pixel, the ground point it sees) to its bucket's running average."""
         r, c = self._index(u, v)
         was_empty = self.count[r, c] == 0
         ox, oy = self._mean(r, c)
         self.count[r, c] += 1
-        self.sum_c[r, c, 0] += centre_x
-        self.sum_c[r, c, 1] += centre_y
-        self.sum_r[r, c] += radius_m
+        self.sum_g[r, c] += (ground_x, ground_y)
         nx, ny = self._mean(r, c)
-        key = (r, c)
-        d = self._pending.get(key)
+        d = self._pending.get((r, c))
         if d is None:
-            self._pending[key] = [1.0 if was_empty else 0.0, nx - ox, ny - oy]
+            self._pending[(r, c)] = [1.0 if was_empty else 0.0, nx - ox, ny - oy]
         else:
             d[0] += 1.0 if was_empty else 0.0
             d[1] += nx - ox
             d[2] += ny - oy
-        if len(self._pending) >= 5000:  # bound the backlog when nobody looks up for a long time
+        if len(self._pending) >= 2000:  # bound the backlog (< 0.5 MB) when nobody looks up for a long time
             self.rebuild()
         self.samples += 1
         self._tree_dirty += 1
 
-    def add_many(self, uv: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> None:
-        """Add N samples at once (then rebuilds the prefix sums)."""
+    def add_many(self, uv: np.ndarray, ground: np.ndarray) -> None:
+        """Add N samples at once (then rebuilds the disc sums)."""
         if len(uv) == 0:
             return
         c = np.clip(np.rint(uv[:, 0] / self.bucket_px).astype(np.int64), 0, self.cols - 1)
         r = np.clip(np.rint(uv[:, 1] / self.bucket_px).astype(np.int64), 0, self.rows - 1)
         np.add.at(self.count, (r, c), 1)
-        np.add.at(self.sum_c, (r, c), centres)
-        np.add.at(self.sum_r, (r, c), radii)
+        np.add.at(self.sum_g, (r, c), ground)
         self.samples += len(uv)
         self.rebuild()
 
-    def set_direction(self, field: DirectionField) -> None:
-        """Adopt a new near-edge direction estimate and recompute every bucket's mean."""
-        rr, cc = np.meshgrid(np.arange(self.rows), np.arange(self.cols), indexing="ij")
-        centres_px = np.column_stack([cc.ravel() * self.bucket_px, rr.ravel() * self.bucket_px]).astype(float)
-        self.n_hat = field.at_many(centres_px).reshape(self.rows, self.cols, 2)
-        self.rebuild()
+    def clear(self) -> None:
+        """Empty every bucket (before a rebuild from the sample file)."""
+        self.count[:] = 0
+        self.sum_g[:] = 0.0
+        self.disc[:] = 0.0
+        self._pending.clear()
+        self.samples = 0
+        self._tree = None
 
     def _apply_pending(self) -> None:
         """Stamp the pending bucket changes into the disc sums (a full rebuild when there are many)."""
@@ -121,11 +111,8 @@ class BucketGrid:
     def rebuild(self) -> None:
         """Recompute the disc sums from the bucket sums (also removes accumulated rounding)."""
         self._pending.clear()
-        n = self.count
-        nz = n > 0
-        safe = np.where(nz, n, 1)
-        k = self.sum_r / safe
-        means = self.sum_c / safe[..., None] + k[..., None] * self.n_hat
+        nz = self.count > 0
+        means = self.sum_g / np.where(nz, self.count, 1)[..., None]
         means[~nz] = 0.0
         for i, layer in enumerate((nz.astype(np.float64), means[..., 0], means[..., 1])):
             self.disc[i] = cv2.filter2D(layer, cv2.CV_64F, self._kernel, borderType=cv2.BORDER_CONSTANT)
@@ -138,18 +125,13 @@ class BucketGrid:
         width: int,
         height: int,
         uv: np.ndarray,
-        centres: np.ndarray,
-        radii: np.ndarray,
-        field: DirectionField,
+        ground: np.ndarray,
         bucket_px: int = 1,
         radius_px: float = 20.0,
     ) -> BucketGrid:
         """A grid built from arrays (used for held-out comparison)."""
         g = cls(width, height, bucket_px, radius_px)
-        rr, cc = np.meshgrid(np.arange(g.rows), np.arange(g.cols), indexing="ij")
-        centres_px = np.column_stack([cc.ravel() * bucket_px, rr.ravel() * bucket_px]).astype(float)
-        g.n_hat = field.at_many(centres_px).reshape(g.rows, g.cols, 2)
-        g.add_many(uv, centres, radii)
+        g.add_many(uv, ground)
         return g
 
     # ---------------------------------------------------------------------------------------- lookup
@@ -195,10 +177,7 @@ class BucketGrid:
         if len(rr) == 0:
             self._tree = None
             return
-        n = self.count[rr, cc]
-        k = self.sum_r[rr, cc] / n
-        means = self.sum_c[rr, cc] / n[:, None] + k[:, None] * self.n_hat[rr, cc]
-        self._tree = cKDTree(means)
+        self._tree = cKDTree(self.sum_g[rr, cc] / self.count[rr, cc][:, None])
         self._tree_px = np.column_stack([cc * self.bucket_px, rr * self.bucket_px]).astype(float)
 
     def occupied(self) -> int:
@@ -207,4 +186,4 @@ class BucketGrid:
 
     def memory_bytes(self) -> int:
         """Bytes held by the grid's arrays (fixed by the image size)."""
-        return sum(a.nbytes for a in (self.count, self.sum_c, self.sum_r, self.n_hat, self.disc))
+        return sum(a.nbytes for a in (self.count, self.sum_g, self.disc))

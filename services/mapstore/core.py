@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from schemas.messages import Coverage, Detections, LookupReply, LookupRequest, Odometry, PoseEstimate
+from services.mapstore.direction import Footprint
 from services.mapstore.ingest import Candidate, IngestConfig, Pairer
 from services.mapstore.storage import SampleRow, SampleStore
 from services.mapstore.table import Answer, CameraTable, TableConfig
@@ -25,6 +26,8 @@ class CoreConfig:
 
     ingest: IngestConfig = field(default_factory=IngestConfig)
     table: TableConfig = field(default_factory=TableConfig)
+    footprints: dict[str, Footprint] = field(default_factory=dict)  # robot id -> footprint
+    default_footprint: Footprint = Footprint()  # the p3dx box
     cameras: tuple[str, ...] = ()  # served cameras; empty = any
     max_cameras: int = 32  # a table costs ~20 MB at 640 x 480: refuse unbounded growth from stray ids
 
@@ -50,22 +53,31 @@ class MapStore:
         self.accepted = 0
 
     # ------------------------------------------------------------------------------------ start-up
+    def footprint_of(self, robot_id: str) -> Footprint:
+        """A robot's footprint (configured, else the default)."""
+        return self.cfg.footprints.get(robot_id, self.cfg.default_footprint)
+
     def load(self) -> int:
         """Rebuild every table from the sample file (memory: one chunk plus the fixed tables); returns samples."""
         for cam, (w, h) in self.store.cameras().items():
             self.tables.setdefault(cam, CameraTable(cam, w, h, self.cfg.table))
         n = 0
-        for cams, arr in self.store.iter_chunks():
-            for cam, row in zip(cams, arr, strict=True):
+        for cams, robots, arr in self.store.iter_chunks():
+            for cam, robot, row in zip(cams, robots, arr.tolist(), strict=True):
                 t = self.tables.get(cam)
                 if t is None:
                     continue
-                t.add(int(row[0]), row[1], row[2], row[3], row[4], row[5])
+                t.add(int(row[0]), row[1], row[2], (row[3], row[4], row[5]), self.footprint_of(robot))
                 n += 1
-        for t in self.tables.values():
-            t.refit()
+        for cam, t in self.tables.items():
+            if t.refit():
+                self.rebuild_buckets(cam)
         self.accepted = n
         return n
+
+    def rebuild_buckets(self, cam_id: str) -> None:
+        """Refill a camera's bucket grid from the sample file with its current n̂."""
+        self.tables[cam_id].rebuild_buckets(self.store.iter_chunks(cam_id), self.footprint_of)
 
     # ------------------------------------------------------------------------------------ ingest
     def rejections(self) -> Counter[str]:
@@ -120,8 +132,8 @@ class MapStore:
             t = self._table_for(c)
             if t is None:
                 continue
-            gx, gy = t.shift(c.u, c.v, c.robot_x, c.robot_y, c.radius_m)
-            if not all(math.isfinite(a) for a in (c.robot_x, c.robot_y, gx, gy)):
+            gx, gy = t.shift(c.u, c.v, c.robot_x, c.robot_y, c.robot_theta, self.footprint_of(c.robot_id))
+            if not all(math.isfinite(a) for a in (c.robot_x, c.robot_y, c.robot_theta, gx, gy)):
                 self.rejected["non_finite_pose"] += 1
                 continue
             rows.append(
@@ -132,6 +144,7 @@ class MapStore:
                     c.v,
                     c.robot_x,
                     c.robot_y,
+                    c.robot_theta,
                     c.radius_m,
                     gx,
                     gy,
@@ -144,16 +157,30 @@ class MapStore:
             tables.append(t)
         stored = self.store.append(rows)
         for r, t in zip(stored, tables, strict=True):
-            t.add(r.sample_id, r.u, r.v, r.robot_x, r.robot_y, r.radius_m)
+            t.add(
+                r.sample_id,
+                r.u,
+                r.v,
+                (r.robot_x, r.robot_y, r.robot_theta),
+                self.footprint_of(r.robot_id),
+                (r.ground_x, r.ground_y),
+            )
         self.accepted += len(stored)
         return stored
+
+    def refit_all(self) -> None:
+        """Refit every table now (and rebuild the buckets of those whose n̂ turned)."""
+        for cam, t in self.tables.items():
+            if t.refit():
+                self.rebuild_buckets(cam)
 
     def refit_due(self) -> list[str]:
         """Refit the tables that gathered enough new samples; returns their camera ids."""
         done = []
         for cam, t in self.tables.items():
             if t.refit_due():
-                t.refit()
+                if t.refit():
+                    self.rebuild_buckets(cam)
                 done.append(cam)
         return done
 

@@ -152,8 +152,7 @@ def run(
         ms.ingest(msgs)
         ms.refit_due()
     ms.flush()
-    for t_ in ms.tables.values():
-        t_.refit()
+    ms.refit_all()
 
     # 3. Ground-click error on floor pixels vs the truth.
     out: dict = {

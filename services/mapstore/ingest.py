@@ -46,6 +46,7 @@ class Candidate:
     v: float
     robot_x: float
     robot_y: float
+    robot_theta: float
     radius_m: float
     stamp_ns: int
     pose_stamp_ns: int
@@ -208,11 +209,13 @@ class Pairer:
             w = (det.stamp_ns - a.stamp_ns) / (b.stamp_ns - a.stamp_ns)
             x = a.x_m + w * (b.x_m - a.x_m)
             y = a.y_m + w * (b.y_m - a.y_m)
+            th = a.theta_rad + w * math.remainder(b.theta_rad - a.theta_rad, math.tau)
             conf = min(a.confidence, b.confidence)
             pose_stamp = a.stamp_ns if w < 0.5 else b.stamp_ns
         else:
-            x, y, conf, pose_stamp = poses[0].x_m, poses[0].y_m, poses[0].confidence, poses[0].stamp_ns
-        return self._candidate(det, robot, x, y, conf, pose_stamp)
+            p = poses[0]
+            x, y, th, conf, pose_stamp = p.x_m, p.y_m, p.theta_rad, p.confidence, p.stamp_ns
+        return self._candidate(det, robot, x, y, th, conf, pose_stamp)
 
     def _odom_at(self, robot: str, stamp_ns: int) -> tuple[float, float, float] | None:
         """Odometry pose (x, y, theta) at a stamp: interpolated between readings within the skew."""
@@ -254,10 +257,11 @@ class Pairer:
         c, s_ = math.cos(pose.theta_rad), math.sin(pose.theta_rad)
         x = pose.x_m + c * fx - s_ * fy
         y = pose.y_m + s_ * fx + c * fy
-        return self._candidate(det, robot, x, y, pose.confidence, pose.stamp_ns)
+        th = pose.theta_rad + math.remainder(at_det[2] - at_pose[2], math.tau)
+        return self._candidate(det, robot, x, y, th, pose.confidence, pose.stamp_ns)
 
     def _candidate(
-        self, det: Detections, robot: str, x: float, y: float, conf: float, pose_stamp: int
+        self, det: Detections, robot: str, x: float, y: float, th: float, conf: float, pose_stamp: int
     ) -> Candidate:
         s = det.robot
         assert s is not None
@@ -268,6 +272,7 @@ class Pairer:
             v=float(s.contact[1]),
             robot_x=float(x),
             robot_y=float(y),
+            robot_theta=float(math.remainder(th, math.tau)),
             radius_m=self.cfg.robot_radius_m.get(robot, self.cfg.default_radius_m),
             stamp_ns=det.stamp_ns,
             pose_stamp_ns=pose_stamp,

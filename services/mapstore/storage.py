@@ -27,6 +27,7 @@ CREATE TABLE IF NOT EXISTS samples (
     v REAL NOT NULL,
     robot_x REAL NOT NULL,
     robot_y REAL NOT NULL,
+    robot_theta REAL NOT NULL DEFAULT 0,
     radius_m REAL NOT NULL,
     ground_x REAL NOT NULL,
     ground_y REAL NOT NULL,
@@ -47,9 +48,10 @@ CREATE TABLE IF NOT EXISTS cameras (
 class SampleRow:
     """One stored sample: the contact pixel, the robot centre it was paired with, and the shifted ground point.
 
-    `robot_x/robot_y` is the localizer's robot centre (metres); `ground_x/ground_y` is the point the contact
-    pixel sees (the centre shifted by `radius_m` toward the camera) as estimated when the sample was accepted.
-    The tables re-derive the shift from the centre whenever their model of the camera improves.
+    `robot_x/robot_y/robot_theta` is the localizer's robot pose at the sighting's stamp (metres, radians);
+    `ground_x/ground_y` is the point the contact pixel sees (the footprint's near edge towards the camera) as
+    estimated when the sample was accepted. The tables re-derive it from the pose whenever their model of the
+    camera improves. `radius_m` is the robot's footprint radius (kept for inspection).
     """
 
     cam_id: str
@@ -58,6 +60,7 @@ class SampleRow:
     v: float
     robot_x: float
     robot_y: float
+    robot_theta: float
     radius_m: float
     ground_x: float
     ground_y: float
@@ -69,7 +72,7 @@ class SampleRow:
 
 
 _COLUMNS = (
-    "cam_id, robot_id, u, v, robot_x, robot_y, radius_m, ground_x, ground_y, stamp_ns, pose_stamp_ns, "
+    "cam_id, robot_id, u, v, robot_x, robot_y, robot_theta, radius_m, ground_x, ground_y, stamp_ns, pose_stamp_ns, "
     "pose_confidence, blob_confidence"
 )
 
@@ -97,6 +100,9 @@ class SampleStore:
         self._db.execute(f"PRAGMA synchronous={synchronous}")
         self._db.execute(f"PRAGMA cache_size=-{int(cache_kib)}")
         self._db.executescript(_SCHEMA)
+        cols = {row[1] for row in self._db.execute("PRAGMA table_info(samples)")}
+        if "robot_theta" not in cols:  # a file from before headings were stored
+            self._db.execute("ALTER TABLE samples ADD COLUMN robot_theta REAL NOT NULL DEFAULT 0")
 
     def close(self) -> None:
         """Close the file (everything appended is already committed)."""
@@ -113,7 +119,7 @@ class SampleStore:
         cur.execute("BEGIN IMMEDIATE")
         try:
             cur.executemany(
-                f"INSERT INTO samples ({_COLUMNS}) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                f"INSERT INTO samples ({_COLUMNS}) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
                 [
                     (
                         r.cam_id,
@@ -122,6 +128,7 @@ class SampleStore:
                         r.v,
                         r.robot_x,
                         r.robot_y,
+                        r.robot_theta,
                         r.radius_m,
                         r.ground_x,
                         r.ground_y,
@@ -160,20 +167,28 @@ class SampleStore:
             return int(self._db.execute("SELECT COUNT(*) FROM samples").fetchone()[0])
         return int(self._db.execute("SELECT COUNT(*) FROM samples WHERE cam_id=?", (cam_id,)).fetchone()[0])
 
-    def iter_chunks(self, chunk: int = 50_000) -> Iterator[tuple[list[str], np.ndarray]]:
-        """All samples in id order, in chunks: (cam_ids, array N x 7 of id, u, v, robot_x, robot_y, radius_m, …).
+    def iter_chunks(
+        self, cam_id: str | None = None, chunk: int = 50_000
+    ) -> Iterator[tuple[list[str], list[str], np.ndarray]]:
+        """All samples (of one camera or all) in id order, in chunks: (cam_ids, robot_ids, N x 6 array).
 
-        Columns of the array: sample_id, u, v, robot_x, robot_y, radius_m, ground_x, ground_y. Memory is one chunk.
+        Array columns: sample_id, u, v, robot_x, robot_y, robot_theta. Memory is one chunk.
         """
-        cur = self._db.execute(
-            "SELECT cam_id, id, u, v, robot_x, robot_y, radius_m, ground_x, ground_y FROM samples ORDER BY id"
-        )
+        sql = "SELECT cam_id, robot_id, id, u, v, robot_x, robot_y, robot_theta FROM samples"
+        args: tuple = ()
+        if cam_id is not None:
+            sql += " WHERE cam_id=?"
+            args = (cam_id,)
+        cur = self._db.execute(sql + " ORDER BY id", args)
         while True:
             rows = cur.fetchmany(chunk)
             if not rows:
                 return
-            cams = [r[0] for r in rows]
-            yield cams, np.array([r[1:] for r in rows], dtype=np.float64)
+            yield (
+                [r[0] for r in rows],
+                [r[1] for r in rows],
+                np.array([r[2:] for r in rows], dtype=np.float64),
+            )
 
     def rows(self, cam_id: str | None = None, limit: int = 1000) -> list[SampleRow]:
         """The first `limit` stored rows (for tests and inspection)."""
@@ -194,6 +209,7 @@ def _with_id(r: SampleRow, sample_id: int) -> SampleRow:
         r.v,
         r.robot_x,
         r.robot_y,
+        r.robot_theta,
         r.radius_m,
         r.ground_x,
         r.ground_y,

@@ -5,12 +5,14 @@ Uses the simulator's camera description (`sim.world.CameraSpec`) and OpenCV's pr
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import cv2
 import numpy as np
 
 from schemas.messages import Detections, Message, PoseEstimate, RobotSighting
+from services.mapstore.direction import Footprint
 from sim.world import CameraSpec
 
 
@@ -58,16 +60,31 @@ def pixel_to_floor(cam: CameraSpec, uv: np.ndarray) -> np.ndarray:
     return out
 
 
-def contact_pixels(cam: CameraSpec, centres: np.ndarray, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """Each robot footprint's lowest image point (largest v) and whether all of the footprint is in view."""
-    ang = np.linspace(0, 2 * np.pi, 90, endpoint=False)
-    ring = np.column_stack([np.cos(ang), np.sin(ang)]) * radius_m
-    pts = (centres[:, None, :] + ring[None, :, :]).reshape(-1, 2)
-    uv, ok = project(cam, np.column_stack([pts, np.zeros(len(pts))]))
-    uv = uv.reshape(len(centres), len(ang), 2)
-    ok = ok.reshape(len(centres), len(ang)).all(axis=1)
-    best = np.argmax(uv[:, :, 1], axis=1)
-    return uv[np.arange(len(centres)), best], ok
+def contact_pixels(cam: CameraSpec, poses: np.ndarray, fp: Footprint) -> tuple[np.ndarray, np.ndarray]:
+    """Each robot footprint's ground-contact pixel, as a detector finds it, and whether it is all in view.
+
+    poses: N x 3 (x, y, theta). The footprint's outline (a box, or a circle) on the floor is projected; the
+    contact is the mean of its points on the lowest image row (within 1 px of the largest v).
+    """
+    if fp.box:
+        c = fp.corners()
+        t = np.linspace(0, 1, 40, endpoint=False)
+        outline = np.concatenate([c[i] + t[:, None] * (c[(i + 1) % 4] - c[i]) for i in range(4)])
+    else:
+        ang = np.linspace(0, 2 * np.pi, 160, endpoint=False)
+        outline = np.column_stack([np.cos(ang), np.sin(ang)]) * fp.radius_m
+    co, si = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
+    wx = poses[:, :1] + co * outline[None, :, 0] - si * outline[None, :, 1]
+    wy = poses[:, 1:2] + si * outline[None, :, 0] + co * outline[None, :, 1]
+    pts = np.column_stack([wx.ravel(), wy.ravel(), np.zeros(wx.size)])
+    uv, ok = project(cam, pts)
+    uv = uv.reshape(len(poses), outline.shape[0], 2)
+    ok = ok.reshape(len(poses), outline.shape[0]).all(axis=1)
+    low = uv[:, :, 1] >= uv[:, :, 1].max(axis=1, keepdims=True) - 1.0
+    contact = np.column_stack(
+        [(uv[:, :, 0] * low).sum(axis=1) / low.sum(axis=1), (uv[:, :, 1] * low).sum(axis=1) / low.sum(axis=1)]
+    )
+    return contact, ok
 
 
 def wander(
@@ -77,12 +94,12 @@ def wander(
     bounds=(0.3, 7.7, 0.3, 5.7),
     seed: int = 0,
 ) -> np.ndarray:
-    """A smooth random wander of N robot centres (N x 2, metres), turning back at the room's bounds."""
+    """A smooth random wander: N robot poses (N x 3: x m, y m, heading rad), turning back at the bounds."""
     rng = np.random.default_rng(seed)
     x0, x1, y0, y1 = bounds
     p = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
     th = rng.uniform(0, 2 * np.pi)
-    out = np.empty((n, 2))
+    out = np.empty((n, 3))
     for i in range(n):
         th += rng.normal(0, 0.25)
         q = p + speed_mps * dt_s * np.array([np.cos(th), np.sin(th)])
@@ -90,7 +107,7 @@ def wander(
             th = np.arctan2((y0 + y1) / 2 - p[1], (x0 + x1) / 2 - p[0]) + rng.normal(0, 0.5)
             q = p + speed_mps * dt_s * np.array([np.cos(th), np.sin(th)])
         p = q
-        out[i] = p
+        out[i] = (p[0], p[1], math.remainder(th, math.tau))
     return out
 
 
@@ -118,22 +135,23 @@ def feed(
     pose_sigma_m: float = 0.01,
     wrong_frac: float = 0.0,
     robot_id: str = "r1",
-    radius_m: float = 0.25,
+    footprint: Footprint | None = None,
     t0_ns: int = 1_000_000_000,
     bounds=(0.3, 7.7, 0.3, 5.7),
 ) -> tuple[list[Message], np.ndarray]:
-    """Poses and detections of a robot wandering in view of one or more cameras: (messages, N x 2 centres).
+    """Poses and detections of a robot wandering in view of one or more cameras: (messages, N x 3 poses).
 
-    Each frame has a pose (centre + noise, converged) and, when the whole footprint is in view, a confident
-    sighting at the footprint's lowest pixel + noise. `wrong_frac` of the sightings are replaced by a wrong
+    Each frame has a pose (centre + noise, heading + noise, converged) and, when the whole footprint (the
+    p3dx box by default) is in view, a confident sighting at its contact pixel + noise. `wrong_frac` of the sightings are replaced by a wrong
     blob: a random other floor pixel, still marked confident (a person the detector took for the robot).
     """
     rng = np.random.default_rng(seed)
     cams = [cam] if isinstance(cam, CameraSpec) else list(cam)
-    centres = wander(n, dt_s, bounds=bounds, seed=seed)
+    poses_true = wander(n, dt_s, bounds=bounds, seed=seed)
+    centres = poses_true[:, :2]
     views = []
     for c in cams:
-        uv, ok = contact_pixels(c, centres, radius_m)
+        uv, ok = contact_pixels(c, poses_true, footprint or Footprint())
         uv = uv + rng.normal(0, pixel_sigma, uv.shape)
         wrong = rng.random(n) < wrong_frac
         other = np.column_stack(
@@ -142,6 +160,7 @@ def feed(
         uv[wrong] = other[wrong]
         views.append((c, np.clip(uv, 0, [c.width - 1, c.height - 1]), ok))
     poses = centres + rng.normal(0, pose_sigma_m, centres.shape)
+    rng_theta = rng.normal(0, 0.02 if pose_sigma_m > 0 else 0.0, n)
     cov = (pose_sigma_m**2, 0.0, 0.0, 0.0, pose_sigma_m**2, 0.0, 0.0, 0.0, 0.01)
     msgs: list[Message] = []
     for i in range(n):
@@ -153,7 +172,7 @@ def feed(
                 map_id="synthetic",
                 x_m=float(poses[i, 0]),
                 y_m=float(poses[i, 1]),
-                theta_rad=0.0,
+                theta_rad=float(poses_true[i, 2] + rng_theta[i]),
                 covariance=cov,
                 converged=True,
                 confidence=0.9,
@@ -181,4 +200,4 @@ def feed(
                     ),
                 )
             )
-    return msgs, centres
+    return msgs, poses_true

@@ -1,25 +1,28 @@
 """One camera's table: the bucket grid, a bounded reservoir of raw samples, the fitted model, the choice.
 
 `refit` is the method's learning step:
-1. estimate the near-edge direction n̂ from a fit of (pixel → robot centre shifted with the previous n̂);
-2. shift every sample: ground = centre + radius · n̂(pixel);
+1. estimate the near-edge direction n̂ from a fit of (pixel → robot pose moved to the near edge with the
+   previous n̂; three rounds from n̂ = 0 the first time);
+2. move every sample to its near edge: ground = centre + near_edge_offset(footprint, heading, n̂(pixel));
 3. hold out every fifth sample (by id), fit both tables on the rest, and measure both on the held-out ones;
 4. pick the default method by held-out median error; refit the fitted table on everything.
+When n̂ turned by more than `rebuild_angle_rad` the caller rebuilds the bucket grid from the sample file.
 
-Memory is fixed per camera: the bucket grid (~68 B per bucket), the reservoir (`reservoir_max` samples,
-48 B each) and the fitted grids (< 1 MB). The raw samples beyond the reservoir stay on disk only.
+Memory is fixed per camera: the bucket grid (44 B per bucket), the reservoir (`reservoir_max` samples,
+56 B each) and the fitted grids (< 1 MB). The raw samples beyond the reservoir stay on disk only.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
 from services.mapstore.buckets import BucketGrid
-from services.mapstore.direction import DirectionField
+from services.mapstore.direction import DirectionField, Footprint, near_edge_offset, near_edge_offsets
 from services.mapstore.fitted import FitConfig, FittedModel, fit_model, sigma_grid
 
 METHODS = ("buckets", "fitted")
@@ -38,6 +41,7 @@ class TableConfig:
     fit: FitConfig = FitConfig()
     coverage_cell_px: int = 20
     coverage_sigma_bad_m: float = 0.15  # quality 0 at this 1-sigma error
+    rebuild_angle_rad: float = 0.02  # rebuild the buckets when n̂ turned by more than this anywhere
 
 
 class Answer(NamedTuple):
@@ -66,7 +70,8 @@ class CameraTable:
         self.buckets = BucketGrid(width, height, cfg.bucket_px, cfg.bucket_radius_px)
         self.direction = DirectionField(width, height)
         k = cfg.reservoir_max
-        self._res = np.zeros((k, 5))  # u, v, centre x, centre y, radius
+        self._res = np.zeros((k, 6))  # u, v, centre x, centre y, heading, footprint index
+        self.footprints: list[Footprint] = []
         self._res_id = np.zeros(k, dtype=np.int64)
         self._res_n = 0
         self.samples = 0
@@ -77,20 +82,49 @@ class CameraTable:
         self._fit_at = 0
 
     # ------------------------------------------------------------------------------------ samples
+    def _fp_index(self, fp: Footprint) -> int:
+        try:
+            return self.footprints.index(fp)
+        except ValueError:
+            self.footprints.append(fp)
+            return len(self.footprints) - 1
+
     def shift(
-        self, u: float, v: float, centre_x: float, centre_y: float, radius_m: float
+        self, u: float, v: float, centre_x: float, centre_y: float, theta_rad: float, fp: Footprint
     ) -> tuple[float, float]:
-        """The ground point the contact pixel sees: the centre moved `radius_m` along n̂ (towards the camera)."""
-        nx, ny = self.direction.at(u, v)
-        return centre_x + radius_m * nx, centre_y + radius_m * ny
+        """The ground point the contact pixel sees: the footprint's near edge (the centre before n̂ is known)."""
+        n, row_m = self.direction.at(u, v)
+        ox, oy = near_edge_offset(fp, theta_rad, n, row_m)
+        return centre_x + ox, centre_y + oy
+
+    def grounds(self, uv: np.ndarray, pose: np.ndarray, fp_idx: np.ndarray) -> np.ndarray:
+        """Near-edge ground points (N x 2) of N samples: pixels, poses (x, y, theta), footprint indices."""
+        n, row_m = self.direction.at_many(uv)
+        out = pose[:, :2].copy()
+        for i, fp in enumerate(self.footprints):
+            sel = fp_idx == i
+            if sel.any():
+                out[sel] += near_edge_offsets(fp, pose[sel, 2], n[sel], row_m[sel])
+        return out
 
     def add(
-        self, sample_id: int, u: float, v: float, centre_x: float, centre_y: float, radius_m: float
+        self,
+        sample_id: int,
+        u: float,
+        v: float,
+        pose: tuple[float, float, float],
+        fp: Footprint,
+        ground: tuple[float, float] | None = None,
     ) -> None:
-        """Add one stored sample: to its bucket and (reservoir sampling, Algorithm R) to the fitting set."""
-        self.buckets.add(u, v, centre_x, centre_y, radius_m)
+        """Add one stored sample (pixel, robot pose x, y, theta): to its bucket and to the fitting reservoir.
+
+        `ground` is the near-edge point when the caller computed it already. The reservoir is Algorithm R with
+        the slot drawn from a hash of the sample id, so a reload rebuilds the same set.
+        """
+        gx, gy = ground if ground is not None else self.shift(u, v, pose[0], pose[1], pose[2], fp)
+        self.buckets.add(u, v, gx, gy)
         self.samples += 1
-        row = (u, v, centre_x, centre_y, radius_m)
+        row = (u, v, pose[0], pose[1], pose[2], self._fp_index(fp))
         if self._res_n < self.cfg.reservoir_max:
             self._res[self._res_n] = row
             self._res_id[self._res_n] = sample_id
@@ -101,8 +135,15 @@ class CameraTable:
                 self._res[j] = row
                 self._res_id[j] = sample_id
 
+    def rebuild_buckets(self, chunks: Iterable, footprint_of: Callable[[str], Footprint]) -> None:
+        """Refill the bucket grid from the sample file with the current n̂ (chunks from `iter_chunks`)."""
+        self.buckets.clear()
+        for _cams, robots, arr in chunks:
+            fp_idx = np.array([self._fp_index(footprint_of(r)) for r in robots])
+            self.buckets.add_many(arr[:, 1:3], self.grounds(arr[:, 1:3], arr[:, 3:6], fp_idx))
+
     def reservoir(self) -> tuple[np.ndarray, np.ndarray]:
-        """The fitting set: (N x 5 of u, v, centre x, centre y, radius; N ids)."""
+        """The fitting set: (N x 6 of u, v, centre x, centre y, heading, footprint index; N ids)."""
         return self._res[: self._res_n], self._res_id[: self._res_n]
 
     def refit_due(self) -> bool:
@@ -117,24 +158,28 @@ class CameraTable:
         )
 
     # ------------------------------------------------------------------------------------ learning
-    def refit(self) -> None:
-        """Re-learn n̂, both tables' held-out errors, the default method and the fitted table."""
+    def refit(self) -> bool:
+        """Re-learn n̂, both tables' held-out errors, the default method and the fitted table.
+
+        Returns True when n̂ turned by more than `rebuild_angle_rad`: the bucket grid, filled with the old
+        near-edge points, should be rebuilt from the sample file (`rebuild_buckets`).
+        """
         data, ids = self.reservoir()
         self._fit_at = self.samples
         if len(data) < self.cfg.fit.min_samples:
-            return
-        uv, centres, radii = data[:, :2], data[:, 2:4], data[:, 4]
+            return False
+        uv, pose, fp_idx = data[:, :2], data[:, 2:5], data[:, 5].astype(np.int64)
         W, H, cfg = self.width, self.height, self.cfg
+        turned = 0.0
         try:
             for _ in range(1 if self.direction.known else 3):
-                ground = centres + radii[:, None] * self.direction.at_many(uv)
+                ground = self.grounds(uv, pose, fp_idx)
                 m = fit_model(uv, ground, W, H, cfg.fit, forward_only=True)
-                self.direction.estimate(m.raw_many)
+                turned = max(turned, self.direction.estimate(m.raw_many))
         except ValueError as e:
             self.heldout = {"error": str(e)}
-            return
-        ground = centres + radii[:, None] * self.direction.at_many(uv)
-        self.buckets.set_direction(self.direction)
+            return False
+        ground = self.grounds(uv, pose, fp_idx)
 
         test = np.array([_mix64(int(i)) % 5 == 0 for i in ids], dtype=bool)
         train = ~test
@@ -148,14 +193,7 @@ class CameraTable:
             except ValueError:
                 fitted_err = None
             b_tr = BucketGrid.from_samples(
-                W,
-                H,
-                uv[train],
-                centres[train],
-                radii[train],
-                self.direction,
-                cfg.bucket_px,
-                cfg.bucket_radius_px,
+                W, H, uv[train], ground[train], cfg.bucket_px, cfg.bucket_radius_px
             )
             g_b, _ = b_tr.lookup_many(uv[test])
             bucket_err = np.hypot(*(g_b - ground[test]).T)
@@ -173,7 +211,9 @@ class CameraTable:
             stats.update(_summary("fitted", fitted_err))
         self.default_method = _choose(fitted_err, bucket_err, self.fitted is not None)
         stats["default"] = self.default_method
+        stats["direction_turned_rad"] = round(turned, 4)
         self.heldout = stats
+        return turned > cfg.rebuild_angle_rad
 
     # ------------------------------------------------------------------------------------ lookups
     def _method(self, method: str) -> str:

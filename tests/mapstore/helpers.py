@@ -29,8 +29,7 @@ def fed_store(
     for k in range(0, len(msgs), batch):
         ms.ingest(msgs[k : k + batch])
     ms.flush()
-    for t in ms.tables.values():
-        t.refit()
+    ms.refit_all()
     return ms, cam
 
 

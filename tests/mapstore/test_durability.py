@@ -17,7 +17,7 @@ from tests.support import REPO
 
 
 def _row(i: int) -> SampleRow:
-    return SampleRow("cam0", "r1", 10.0 + i, 20.0, 1.0, 2.0, 0.25, 1.1, 2.2, 1000 + i, 999 + i, 0.9, 0.8)
+    return SampleRow("cam0", "r1", 10.0 + i, 20.0, 1.0, 2.0, 0.5, 0.25, 1.1, 2.2, 1000 + i, 999 + i, 0.9, 0.8)
 
 
 def test_store_uses_wal_and_full_sync(tmp_path):

@@ -138,15 +138,18 @@ def test_near_edge_shift_moves_samples_to_the_point_the_contact_pixel_sees(tmp_p
     ms = MapStore(SampleStore(tmp_path / "s.db"))
     for k in range(0, len(msgs), 50):
         ms.ingest(msgs[k : k + 50])
-    ms.tables["cam0"].refit()
+    ms.refit_all()
     rows = ms.store.rows("cam0", limit=2000)
     uv = np.array([(r.u, r.v) for r in rows])
-    centres = np.array([(r.robot_x, r.robot_y) for r in rows])
+    pose = np.array([(r.robot_x, r.robot_y, r.robot_theta) for r in rows])
     seen = synthetic.pixel_to_floor(cam, uv)  # the floor point each contact pixel truly sees
     t = ms.tables["cam0"]
-    shifted = centres + 0.25 * t.direction.at_many(uv)
-    assert np.median(np.hypot(*(centres - seen).T)) == pytest.approx(
-        0.25, abs=0.01
-    )  # unshifted: a radius off
+    shifted = t.grounds(uv, pose, np.zeros(len(uv), dtype=np.int64))
+    unshifted = np.hypot(*(pose[:, :2] - seen).T)
+    assert np.median(unshifted) > 0.2  # the centre is a footprint's half-length or more away
     assert np.median(np.hypot(*(shifted - seen).T)) < 0.01
+    assert np.percentile(np.hypot(*(shifted - seen).T), 95) < 0.03
+    # The circle model (radius_m) is what a box robot is not: it misses by centimetres.
+    circle = pose[:, :2] + 0.25 * t.direction.at_many(uv)[0]
+    assert np.median(np.hypot(*(circle - seen).T)) > 0.03
     ms.store.close()

@@ -20,7 +20,8 @@ def _feed_laps(ms: MapStore, cam, laps: range) -> None:
 
 
 def _traced_after_refit(ms: MapStore) -> int:
-    ms.tables["cam0"].refit()  # every array a refit replaces is replaced before measuring
+    ms.refit_all()  # every array a refit replaces is replaced before measuring
+    ms.tables["cam0"].buckets.lookup(0.0, 0.0)  # and the (bounded) backlog of bucket changes is applied
     gc.collect()
     return tracemalloc.get_traced_memory()[0]
 

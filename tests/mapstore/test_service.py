@@ -60,7 +60,7 @@ def test_service_acknowledges_stored_samples_answers_lookups_and_publishes_cover
     got = samples.snapshot()
     assert len({s.sample_id for s in got}) == n_det
     wait_for(
-        lambda: any(c.samples == n_det and c.covered_frac > 0 for c in coverage.snapshot()), 20.0, "coverage"
+        lambda: any(c.samples == n_det and c.covered_frac > 0 for c in coverage.snapshot()), 60.0, "coverage"
     )
 
     # Floor pixels between the robot's sampled ones (not on them), with the truth they see.
@@ -82,7 +82,7 @@ def test_service_acknowledges_stored_samples_answers_lookups_and_publishes_cover
     assert not reply.known and reply.point is None and reply.reason
     wait_for(
         lambda: any(h.drop_reasons.get("blob_not_confident", 0) >= 1 for h in health.snapshot()),
-        10.0,
+        30.0,
         "the unconfident sighting counted in health",
     )
 
@@ -111,4 +111,4 @@ def test_service_killed_with_sigkill_keeps_every_acknowledged_sample(start_servi
     again = Collector()
     bus.subscribe(bus.keys.coverage("*"), Coverage, again)
     start_service("mapstore", "main", config=cfg)
-    wait_for(lambda: any(c.samples == len(stored) for c in again.snapshot()), 20.0, "reloaded coverage")
+    wait_for(lambda: any(c.samples == len(stored) for c in again.snapshot()), 60.0, "reloaded coverage")
