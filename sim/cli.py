@@ -86,7 +86,9 @@ class SimRunner:
             if self.cameras:
                 from sim.mjpeg import MjpegServer
 
-                self.mjpeg = MjpegServer(self.host, self.http_port)
+                self.mjpeg = MjpegServer(
+                    self.host, self.http_port, cameras=[c.id for c in self.world.cameras]
+                )
                 self.mjpeg.start()
                 for cam in self.world.cameras:
                     self._spawn(self._camera_loop, cam.id, f"sim-cam-{cam.id}")
