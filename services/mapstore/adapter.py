@@ -24,6 +24,7 @@ from schemas.messages import (
 )
 from schemas.robot_model import robot_model
 from services.mapstore.core import CoreConfig, MapStore
+from services.mapstore.direction import Footprint
 from services.mapstore.fitted import FitConfig
 from services.mapstore.ingest import IngestConfig
 from services.mapstore.storage import SampleRow, SampleStore
@@ -40,8 +41,9 @@ class Settings(ServiceSettings):
     synchronous: Literal["FULL", "NORMAL"] = "FULL"
     cameras: list[str] = ["all"]  # camera ids, or ["all"] (wildcard subscription)
     robots: list[str] = ["all"]  # robot ids, or ["all"]
-    robot_model: str = "p3dx"  # parameter file giving the footprint radius (radius_m)
-    robot_radius_m: dict[str, float] = {}  # per-robot override of the model's radius
+    robot_model: str = "p3dx"  # parameter file giving the footprint (length_front/rear_m, width_m, radius_m)
+    robot_models: dict[str, str] = {}  # per-robot parameter file, robot id -> model name or path
+    footprint: Literal["box", "circle"] = "box"  # near-edge model: the body box, or a circle of radius_m
     max_skew_ms: float = 60.0  # a sighting pairs only with odometry (or, without odometry, poses) this close
     max_pose_age_ms: float = 1500.0  # with odometry: the farthest a pose is carried to a sighting's stamp
     use_odometry: bool = True  # subscribe to robot/<id>/odom to carry poses to sighting stamps
@@ -57,11 +59,12 @@ class Settings(ServiceSettings):
 def core_config(s: Settings) -> CoreConfig:
     """The core's configuration from the settings."""
     every = "all" in s.robots
+    box = s.footprint == "box"
     return CoreConfig(
         ingest=IngestConfig(
             max_skew_ns=int(s.max_skew_ms * 1e6),
             max_pose_age_ns=int(s.max_pose_age_ms * 1e6),
-            robot_radius_m=dict(s.robot_radius_m),
+            robot_radius_m={r: robot_model(m).radius_m for r, m in s.robot_models.items()},
             default_radius_m=robot_model(s.robot_model).radius_m,
             robots=() if every else tuple(s.robots),
         ),
@@ -70,6 +73,8 @@ def core_config(s: Settings) -> CoreConfig:
             reservoir_max=s.reservoir_max,
             fit=FitConfig(robust_method=s.robust_method, ransac_thresh_m=s.ransac_thresh_m),
         ),
+        footprints={r: Footprint.of(robot_model(m), box) for r, m in s.robot_models.items()},
+        default_footprint=Footprint.of(robot_model(s.robot_model), box),
         cameras=() if "all" in s.cameras else tuple(s.cameras),
         max_cameras=s.max_cameras,
     )

@@ -2,8 +2,8 @@
 
 With the robot's odometry (the localizer updates only every few hundred ms): the nearest pose within
 `max_pose_age_ns` of the sighting is carried to the sighting's stamp by the odometry increment between the
-two stamps, pose ⊕ (odom(t_pose)⁻¹ ⊕ odom(t_sighting)), odometry interpolated between its 10 Hz readings
-(each within `max_skew_ns`). Without odometry: linear interpolation between the poses just before and after
+two stamps, pose ⊕ (odom(t_pose)⁻¹ ⊕ odom(t_sighting)), odometry interpolated between the readings around
+each stamp (at most `max_odom_gap_ns` apart; else the nearest reading within `max_skew_ns`). Without odometry: linear interpolation between the poses just before and after
 when both are within `max_skew_ns`, else the nearest pose within `max_skew_ns`. A sighting waits (bounded)
 until odometry (or a pose) at or after its stamp has arrived, so late messages still pair.
 
@@ -29,6 +29,7 @@ class IngestConfig:
     max_skew_ns: int = 60_000_000
     max_pose_age_ns: int = 1_500_000_000  # with odometry: how far a pose may be carried
     odom_buffer: int = 200  # odometry readings kept per robot (20 s at 10 Hz)
+    max_odom_gap_ns: int = 250_000_000  # odometry is interpolated between readings at most this far apart
     pose_buffer: int = 64  # poses kept per robot
     pending_max: int = 256  # detections waiting for a later pose, over all cameras
     robot_radius_m: dict[str, float] = field(default_factory=dict)  # robot id -> footprint radius
@@ -224,12 +225,12 @@ class Pairer:
         skew = self.cfg.max_skew_ns
         a = buf[i - 1] if i > 0 else None
         b = buf[i] if i < len(buf) else None
-        ok_a = a is not None and stamp_ns - a.stamp_ns <= skew
-        ok_b = b is not None and b.stamp_ns - stamp_ns <= skew
-        if ok_a and ok_b and b.stamp_ns > a.stamp_ns:
+        if a is not None and b is not None and 0 < b.stamp_ns - a.stamp_ns <= self.cfg.max_odom_gap_ns:
             w = (stamp_ns - a.stamp_ns) / (b.stamp_ns - a.stamp_ns)
             dth = math.remainder(b.theta_rad - a.theta_rad, math.tau)
             return a.x_m + w * (b.x_m - a.x_m), a.y_m + w * (b.y_m - a.y_m), a.theta_rad + w * dth
+        ok_a = a is not None and stamp_ns - a.stamp_ns <= skew
+        ok_b = b is not None and b.stamp_ns - stamp_ns <= skew
         near = b if ok_b else a if ok_a else None
         return None if near is None else (near.x_m, near.y_m, near.theta_rad)
 

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
-from schemas.messages import Detections, PoseEstimate, RobotSighting
+from schemas.messages import Detections, Odometry, PoseEstimate, RobotSighting
 from services.mapstore import synthetic
 from services.mapstore.core import CoreConfig, MapStore
 from services.mapstore.ingest import IngestConfig
@@ -153,3 +155,42 @@ def test_near_edge_shift_moves_samples_to_the_point_the_contact_pixel_sees(tmp_p
     circle = pose[:, :2] + 0.25 * t.direction.at_many(uv)[0]
     assert np.median(np.hypot(*(circle - seen).T)) > 0.03
     ms.store.close()
+
+
+def _odom(stamp_ns: int, x: float, y: float, th: float) -> Odometry:
+    return Odometry(stamp_ns=stamp_ns, robot_id="r1", x_m=x, y_m=y, theta_rad=th, v_mps=0.4, omega_radps=0.2)
+
+
+def test_sparse_poses_are_carried_to_the_sighting_stamp_by_odometry(store):
+    # The robot drives a circle; odometry lives in its own frame (turned and shifted), at 10 Hz; the
+    # localizer's pose comes at 2.5 Hz. A sighting between poses pairs with the pose carried by odometry.
+    def truth(t_s: float) -> tuple[float, float, float]:
+        a = 0.2 * t_s
+        return 3.0 + 2.0 * math.cos(a), 2.0 + 2.0 * math.sin(a), a + math.pi / 2
+
+    rot, tx, ty = 0.7, 3.0, -2.0
+
+    def odom_frame(p: tuple[float, float, float]) -> tuple[float, float, float]:
+        c, s = math.cos(rot), math.sin(rot)
+        return c * p[0] - s * p[1] + tx, s * p[0] + c * p[1] + ty, p[2] + rot
+
+    msgs: list = []
+    for k in range(0, 30):
+        t = k * 0.1
+        msgs.append(_odom(int(t * 1e9), *odom_frame(truth(t))))
+        if k % 4 == 0:
+            x, y, th = truth(t)
+            msgs.append(pose(int(t * 1e9), x=x, y=y).model_copy(update={"theta_rad": th}))
+    det_t = [0.25, 0.93, 1.51, 2.07]
+    out = []
+    for t in det_t:  # sightings arrive interleaved, before the odometry that follows them
+        i = next(i for i, m in enumerate(msgs) if m.stamp_ns > t * 1e9)
+        msgs.insert(i, det(int(t * 1e9)))
+    out = store.ingest(msgs)
+    assert len(out) == len(det_t)
+    for row, t in zip(out, det_t, strict=True):
+        x, y, th = truth(t)
+        assert math.hypot(row.robot_x - x, row.robot_y - y) < 0.002
+        assert abs(math.remainder(row.robot_theta - th, math.tau)) < 0.002
+    # Without carrying, the nearest pose would be up to 0.2 s (8 cm of travel) off.
+    assert max(abs(r.stamp_ns - r.pose_stamp_ns) for r in out) > 0.1e9
