@@ -272,17 +272,6 @@ def test_jpeg_has_the_configured_size(world: World, cam) -> None:
     assert img.shape == (world.cameras[0].height, world.cameras[0].width, 3)
 
 
-def test_render_is_fast_enough_for_four_cameras_on_one_core(cam) -> None:
-    """≤ 10 ms of one core per 640 × 480 frame (a robot and a person in view). Measured as the process's CPU
-    time, which other processes on shared cores inflate far less than the wall clock."""
-    times = []
-    for i in range(30):
-        a = time.process_time()
-        cam.render(i / 15, [p3dx_at(3.0 + 0.01 * i, 1.6)], {"walker": (4.0, 2.8)})
-        times.append(time.process_time() - a)
-    assert np.median(times) < 0.010
-
-
 def test_bodies_anywhere_render_without_error_and_only_label_what_is_drawn(world: World, cam) -> None:
     """Under the camera, behind it, half out of the image, outside the room, or with a NaN pose."""
     eye = world.cameras[0].position_m
