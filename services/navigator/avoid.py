@@ -30,9 +30,11 @@ class AvoidConfig:
     steer_gain_radps: float = 0.8  # turn rate at zero distance from the body
     max_age_s: float = 0.6  # readings older than this are forgotten
     blocked_gap_m: float = 0.3  # below this gap ahead the way counts as shut
-    guard_m: float = 0.12  # any reading (front or rear ring) this close to the body forbids moving toward it
+    guard_m: float = 0.12  # an unmapped reading this close to the bumper, in the corridor, forbids driving on
+    guard_radius_m: float = 0.32  # ... as does one this close to the centre (less than the plan's inflation)
     closing_window_s: float = 0.6  # the gap's rate of change is fitted over this window ...
-    closing_range_m: float = 3.0  # ... while the gap is shorter than this
+    closing_range_m: float = 3.5  # ... while the gap is shorter than this
+    watch_margin_m: float = 0.35  # the corridor watched for things coming at the robot is this much wider
 
 
 @dataclass(frozen=True)
@@ -107,20 +109,20 @@ def closing_speed(gaps: list[tuple[int, float]], v_mps: float) -> float:
     return float(np.clip(-slope - max(v_mps, 0.0), 0.0, 2.0))
 
 
-def guard(
-    v_mps: float, points_front: np.ndarray, points_rear: np.ndarray, robot: RobotModel, config: AvoidConfig
-) -> float:
-    """Forbid translating toward any reading within `guard_m` of the body (people walk into robots)."""
-    pts = np.vstack([points_front, points_rear])
-    if not len(pts):
+def guard(v_mps: float, points: np.ndarray, robot: RobotModel, config: AvoidConfig) -> float:
+    """Forbid translating toward any of `points` (robot frame, all sonars, walls of the map already left
+    out) that is inside the swept corridor within `guard_m` of the bumper (front or rear), or closer than
+    `guard_radius_m` to the centre on that side: a person walking at the robot is waited for, not pushed."""
+    if not len(points):
         return v_mps
-    x, y = pts[:, 0], pts[:, 1]
-    dx = np.maximum(np.maximum(x - robot.length_front_m, -robot.length_rear_m - x), 0.0)
-    dy = np.maximum(np.abs(y) - 0.5 * robot.width_m, 0.0)
-    close = np.hypot(dx, dy) < config.guard_m
-    if v_mps > 0 and (close & (x > 0)).any():
+    x, y = points[:, 0], points[:, 1]
+    in_corridor = np.abs(y) <= 0.5 * robot.width_m + config.corridor_margin_m
+    ahead = in_corridor & (x > 0) & (x - robot.length_front_m < config.guard_m)
+    behind = in_corridor & (x < 0) & (-robot.length_rear_m - x < config.guard_m)
+    near = np.hypot(x, y) < config.guard_radius_m
+    if v_mps > 0 and (ahead | (near & (x > 0.02))).any():
         return 0.0
-    if v_mps < 0 and (close & (x < 0)).any():
+    if v_mps < 0 and (behind | (near & (x < -0.02))).any():
         return 0.0
     return v_mps
 
@@ -151,12 +153,14 @@ def avoid(
         if near.any():
             push = (1.0 - d[near] / config.influence_m) * -np.sign(y[near] + 1e-9)
             steer = config.steer_gain_radps * float(push[np.argmax(np.abs(push))])
-    # Stop within the room left, while the obstacle keeps coming at closing speed c:
-    # v²/(2a) + v·(t + c/a) ≤ room.
+    # Stop within the room left: v²/(2a) + v·t ≤ room; and, for something coming at the robot at closing
+    # speed c in the wider watched corridor, v²/(2a) + v·(t + c/a) ≤ its room.
     a = robot.trans_decel_mps2
-    room = max(0.0, gap - config.stop_gap_m)
-    b = config.latency_s + closing_mps / a
-    v_cap = -a * b + math.sqrt((a * b) ** 2 + 2 * a * room)
+    v_cap = _stopping_speed(max(0.0, gap - config.stop_gap_m), a, config.latency_s)
+    if closing_mps > 0 and len(points_robot):
+        watch = watch_gap(points_robot, robot, config)
+        room = max(0.0, watch - config.stop_gap_m)
+        v_cap = min(v_cap, _stopping_speed(room, a, config.latency_s + closing_mps / a))
     blocked = gap < config.blocked_gap_m
     v, w = v_mps, omega_radps
     if v > v_cap:
@@ -171,6 +175,20 @@ def avoid(
         w = math.copysign(robot.cruise_rot_vel_radps, 1.0 if left_room >= right_room else -1.0)
     limiting = (v < v_mps - 0.05) or abs(w - omega_radps) > 0.1
     return AvoidResult(v_mps=v, omega_radps=w, gap_m=gap, limiting=limiting, blocked=blocked)
+
+
+def _stopping_speed(room_m: float, decel_mps2: float, lag_s: float) -> float:
+    """The largest v with v²/(2a) + v·lag ≤ room."""
+    return -decel_mps2 * lag_s + math.sqrt((decel_mps2 * lag_s) ** 2 + 2 * decel_mps2 * room_m)
+
+
+def watch_gap(points_robot: np.ndarray, robot: RobotModel, config: AvoidConfig) -> float:
+    """Distance ahead of the bumper to the nearest point in the watched (wider) corridor; inf if none."""
+    if not len(points_robot):
+        return math.inf
+    x, y = points_robot[:, 0], points_robot[:, 1]
+    inside = (x > 0) & (np.abs(y) <= 0.5 * robot.width_m + config.corridor_margin_m + config.watch_margin_m)
+    return float(np.min(x[inside] - robot.length_front_m)) if inside.any() else math.inf
 
 
 def _min_norm(points: np.ndarray) -> float:

@@ -30,10 +30,10 @@ from schemas.messages import (
 )
 from schemas.prior_map import PriorMap
 from schemas.robot_model import RobotModel
-from services.navigator.avoid import AvoidConfig, SonarPicture, avoid, guard, to_world
+from services.navigator.avoid import AvoidConfig, SonarPicture, avoid, guard, to_world, watch_gap
 from services.navigator.fsm import reported_mode, select_behaviour
 from services.navigator.grid import OccupancyGrid, rasterize
-from services.navigator.planner import PlannerConfig, path_length_m, plan
+from services.navigator.planner import PlannerConfig, plan, remaining_m
 from services.navigator.pursuit import Limits, PursuitConfig, VelocityLimiter, pursue
 from services.navigator.wander import (
     ExplorationMemory,
@@ -58,11 +58,11 @@ class NavigatorConfig:
     progress_m: float = 0.15  # remaining distance must shrink by this much ...
     blocked_s: float = 3.0  # ... within this long, or the plan counts as blocked
     avoid_blocked_s: float = 1.5  # the way ahead shut this long also counts as blocked
-    max_replans: int = 5  # blocked replans per goal before it is aborted
+    max_replans: int = 8  # blocked replans (net of progress made since) before a goal is aborted
     stale_s: float = 1.0  # no sonar or pose this long: stop
     clutter_range_m: float = 1.5  # sonar hits this close that the map does not explain are clutter ...
     clutter_memory_s: float = 20.0  # ... remembered this long for replanning
-    stall_backoff_s: float = 1.0  # after a wheel stall, reverse slowly this long
+    stall_backoff_s: float = 1.0  # after a wheel stall, do not drive for this long
     seed: int = 0
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     pursuit: PursuitConfig = field(default_factory=PursuitConfig)
@@ -330,8 +330,8 @@ class NavigatorCore:
             elif behaviour is NavMode.IDLE:
                 v, w = 0.0, 0.0
             front = self.sonar.points(now)
-            gap = self._gap(now)
-            closing = self.sonar.closing_mps(gap, now, self.limiter.v_mps, self.limiter.omega_radps)
+            watched = watch_gap(front, self.robot, self.config.avoid)
+            closing = self.sonar.closing_mps(watched, now, self.limiter.v_mps, self.limiter.omega_radps)
             result = avoid(
                 v, w, front, self.robot, self.config.avoid, turn_when_blocked=False, closing_mps=closing
             )
@@ -339,9 +339,14 @@ class NavigatorCore:
             self._track_blocked(now, result.blocked and v > 0.05)
             v, w = result.v_mps, result.omega_radps
             if now < self._backoff_until_ns:
-                v, w = -0.1, 0.0
+                v = 0.0  # after a stall, hold still: what hit us may be walking through
             v, w = self.limiter.limit(v, w, now)
-            guarded = guard(v, front, self.sonar.points(now, rear=True), self.robot, self.config.avoid)
+            guarded = guard(
+                v,
+                self._unmapped(np.vstack([front, self.sonar.points(now, rear=True)])),
+                self.robot,
+                self.config.avoid,
+            )
             if guarded != v:
                 avoiding = True
                 v = self.limiter.v_mps = guarded  # a hard stop: the limiter's ramp is no use against contact
@@ -349,7 +354,7 @@ class NavigatorCore:
         command = VelocityCommand(stamp_ns=now, robot_id=self.config.robot_id, v_mps=v, omega_radps=w)
         remaining = None
         if self.pose is not None and path:
-            remaining = path_length_m([self.pose[:2], *path[1:]]) if len(path) > 1 else 0.0
+            remaining = remaining_m(path, self.pose[:2])
         state = NavigatorState(
             stamp_ns=now,
             robot_id=self.config.robot_id,
@@ -402,8 +407,10 @@ class NavigatorCore:
                 return 0.0, 0.0, []
         path = np.asarray(g.path)
         v, w = pursue(self.pose, path, self.limits, self.config.pursuit)
-        remaining = path_length_m([self.pose[:2], *g.path[1:]])
+        remaining = remaining_m(g.path, self.pose[:2])
         if remaining < g.best_remaining_m - self.config.progress_m:
+            if math.isfinite(g.best_remaining_m):
+                g.replans = max(0, g.replans - 1)  # real progress pays back an earlier blocked replan
             g.best_remaining_m = remaining
             g.progress_ns = now
         elif now - g.progress_ns > self.config.blocked_s * 1e9:
@@ -474,8 +481,8 @@ class NavigatorCore:
             v, w = self.random_walk.command(self.pose, gap, self.grid)
             return v, w, []
         path = self._wander_path
-        v, w = pursue(self.pose, np.asarray(path), self.limits, self.config.pursuit)
-        remaining = path_length_m([self.pose[:2], *path[1:]])
+        v, w = pursue(self.pose, np.asarray(path), self.limits, self.config.pursuit, brake_at_end=False)
+        remaining = remaining_m(path, self.pose[:2])
         if remaining < self._wander_best - self.config.progress_m:
             self._wander_best, self._wander_progress_ns = remaining, now
         elif now - self._wander_progress_ns > self.config.blocked_s * 1e9:
@@ -496,6 +503,13 @@ class NavigatorCore:
             return
         self._wander_cell, self._wander_path = choice
         self._wander_visits = int(self.memory.visits[self._wander_cell])
+
+    def _unmapped(self, points_robot: np.ndarray) -> np.ndarray:
+        """The robot-frame points the prior map does not explain (all of them while not localized)."""
+        if not self.localized or self.pose is None or not len(points_robot):
+            return points_robot
+        world = to_world(points_robot, self.pose)
+        return points_robot[self.grid.clearance_at(world) > 0.12]
 
     def _gap(self, now: int) -> float:
         r = avoid(0.0, 0.0, self.sonar.points(now), self.robot, self.config.avoid, turn_when_blocked=False)

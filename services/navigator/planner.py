@@ -119,6 +119,24 @@ def path_length_m(path: list[tuple[float, float]] | tuple[tuple[float, float], .
     return float(np.hypot(*np.diff(p, axis=0).T).sum())
 
 
+def remaining_m(
+    path: list[tuple[float, float]] | tuple[tuple[float, float], ...], xy: tuple[float, float]
+) -> float:
+    """Distance left along a path from the point on it closest to `xy` (plus the gap to it), metres."""
+    if len(path) < 2:
+        return math.hypot(path[0][0] - xy[0], path[0][1] - xy[1]) if path else 0.0
+    p = np.asarray(path, dtype=np.float64)
+    a, b = p[:-1], p[1:]
+    ab = b - a
+    q = np.asarray(xy, dtype=np.float64)
+    t = np.clip(((q - a) * ab).sum(axis=1) / np.maximum((ab**2).sum(axis=1), 1e-12), 0.0, 1.0)
+    closest = a + t[:, None] * ab
+    gaps = np.hypot(*(closest - q).T)
+    k = int(np.argmin(gaps))
+    seg = np.hypot(*ab.T)
+    return float(gaps[k] + (1.0 - t[k]) * seg[k] + seg[k + 1 :].sum())
+
+
 def plan(
     grid: OccupancyGrid,
     start_xy: tuple[float, float],

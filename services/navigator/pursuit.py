@@ -80,9 +80,14 @@ def lookahead_point(path: np.ndarray, xy: np.ndarray, lookahead_m: float) -> tup
 
 
 def pursue(
-    pose: tuple[float, float, float], path: np.ndarray, limits: Limits, config: PursuitConfig
+    pose: tuple[float, float, float],
+    path: np.ndarray,
+    limits: Limits,
+    config: PursuitConfig,
+    brake_at_end: bool = True,
 ) -> tuple[float, float]:
-    """(v m/s, ω rad/s) that follow `path` (N × 2 metres) from `pose` (x m, y m, θ rad)."""
+    """(v m/s, ω rad/s) that follow `path` (N × 2 metres) from `pose` (x m, y m, θ rad); without
+    `brake_at_end` the robot drives through the path's end (another path will follow)."""
     xy = np.array(pose[:2])
     if len(path) == 1:
         path = np.vstack([xy, path])
@@ -93,9 +98,11 @@ def pursue(
     remaining = dist + float(np.hypot(*np.diff(np.vstack([target, path[-1:]]), axis=0).T).sum())
     if abs(alpha) > config.turn_in_place_rad:
         return 0.0, math.copysign(min(limits.omega_radps, config.heading_gain * abs(alpha)), alpha)
-    v = min(limits.v_mps, math.sqrt(2.0 * limits.decel_mps2 * max(remaining, 0.0)))
+    v = limits.v_mps
+    if brake_at_end:
+        v = min(v, math.sqrt(2.0 * limits.decel_mps2 * max(remaining, 0.0)))
     # Ease in: full speed only once the heading error is small.
-    v *= max(0.0, math.cos(alpha)) ** 2
+    v *= max(0.0, math.cos(alpha))
     kappa = 2.0 * math.sin(alpha) / max(dist, 1e-3)
     omega = v * kappa
     if abs(omega) > limits.omega_radps:

@@ -32,7 +32,7 @@ from services.navigator.pursuit import wrap_angle
 class WanderConfig:
     """Exploration tuning (metres, seconds)."""
 
-    cell_m: float = 0.3  # coarse cell of the exploration memory (rounded to whole planning cells)
+    cell_m: float = 0.3  # coarse cell of the exploration memory
     visit_radius_m: float = 0.25  # a cell counts as visited when the robot's centre passes this close
     revisit_need: float = 0.25  # need of a visited cell the tables still lack, divided by its visit count
     decay_m: float = 2.5  # utility halves about every 0.7 · decay_m of travel cost
@@ -40,6 +40,8 @@ class WanderConfig:
     reached_m: float = 0.15  # close enough to the chosen cell's approach point
     min_cost_m: float = 0.6  # cells nearer than this are covered on the way anyway
     gain_radius_m: float = 0.6  # the need within this radius of a cell is what visiting it gains
+    edge_weight: float = 0.0  # extra utility for cells bordering swept floor or walls (sweeps without holes)
+    lane_every: int = 0  # >0: only every n-th row of cells is a target (boustrophedon lanes); 0: any cell
     rechoose_s: float = 6.0  # choose again at least this often
     blacklist_s: float = 20.0  # a cell the robot could not reach is skipped this long
 
@@ -57,9 +59,9 @@ class ExplorationMemory:
         self.grid = grid
         self.config = config
         rows, cols = grid.shape
-        self.k = k = max(1, int(round(config.cell_m / grid.resolution_m)))
-        self.cell_m = k * grid.resolution_m
-        self.rows, self.cols = int(math.ceil(rows / k)), int(math.ceil(cols / k))
+        self.cell_m = config.cell_m
+        self.rows = int(math.ceil(rows * grid.resolution_m / self.cell_m))
+        self.cols = int(math.ceil(cols * grid.resolution_m / self.cell_m))
         self.visits = np.zeros((self.rows, self.cols), np.int32)
         self.table_known = np.zeros((self.rows, self.cols), np.int8)  # -1 lacked, 0 not asked, 1 answered
         jj, ii = np.meshgrid(np.arange(self.cols), np.arange(self.rows))
@@ -179,6 +181,10 @@ class FrontierExplorer:
             return None
         need = self.memory.need()
         gain = ndimage.convolve(need, self._gain_kernel, mode="constant")
+        if self.config.edge_weight > 0:
+            done = ((self.memory.visits > 0) | ~self.memory.coverable).astype(np.float64)
+            edge = ndimage.convolve(done, np.ones((3, 3)) / 8.0, mode="constant", cval=1.0)
+            gain = gain * (1.0 + self.config.edge_weight * edge)
         rep = self.memory.approach_cell
         has = self.memory.coverable
         cost = np.full(need.shape, np.inf)
@@ -190,6 +196,10 @@ class FrontierExplorer:
         turn = np.abs(np.arctan2(np.sin(diff), np.cos(diff))) / math.pi
         utility = gain * np.exp(-(cost + self.config.turn_cost_m * turn) / self.config.decay_m)
         utility[(need <= 0) | ~np.isfinite(cost) | (cost < self.config.min_cost_m)] = 0.0
+        if self.config.lane_every > 0:
+            off_lane = (np.arange(utility.shape[0]) % self.config.lane_every) != 0
+            # Off-lane cells stay targets only where no lane cell nearby can cover them (beside walls).
+            utility[off_lane] *= 0.05
         for cell, until in list(self._blacklist.items()):
             if stamp_ns >= until:
                 del self._blacklist[cell]
