@@ -55,6 +55,22 @@ class W4Params:
     """a foreground pixel whose every channel is this fraction of the background reference is a shadow"""
 
 
+def _kth_smallest(frames: list[np.ndarray], k: int) -> np.ndarray:
+    """Per element, the k-th smallest (0-based) value over uint8 frames: the largest v with
+    #{frames < v} <= k, found bit by bit from the top."""
+    shape = frames[0].shape
+    flat = [f.reshape(shape[0], -1) for f in frames]  # single channel, so compare() yields a usable mask
+    cand = np.zeros_like(flat[0])
+    count = np.empty_like(flat[0])
+    for bit in range(7, -1, -1):
+        trial = cv2.bitwise_or(cand, np.full_like(cand, 1 << bit))
+        count[...] = 0
+        for f in flat:
+            cv2.add(count, 1, dst=count, mask=cv2.compare(f, trial, cv2.CMP_LT))
+        np.copyto(cand, trial, where=count <= k)
+    return cand.reshape(shape)
+
+
 def w4_foreground(image: np.ndarray, n: np.ndarray, m: np.ndarray, d: np.ndarray, k: float) -> np.ndarray:
     """W4's test as the method means it: foreground where I < N - kD or I > M + kD (bool, per pixel)."""
     i = image.astype(np.float32)
@@ -127,28 +143,37 @@ class W4Background:
         return False
 
     def train(self, prev_frames: list[np.ndarray], frames: list[np.ndarray]) -> None:
-        """Fit N, M, D from frame pairs (prev_frames[i] is the frame just before frames[i])."""
-        cur = np.stack(frames).astype(np.float32)
-        prev = np.stack(prev_frames).astype(np.float32)
+        """Fit N, M, D from frame pairs (prev_frames[i] is the frame just before frames[i]).
+
+        All in uint8, frame by frame: the (lower) temporal median and the MAD are found by a bitwise
+        binary search over the grey level (8 passes of counting), so no (samples x pixels) array is built.
+        The median is one of the samples, so every pixel has at least one stationary sample."""
+        cur = [np.ascontiguousarray(f) for f in frames]
+        prev = [np.ascontiguousarray(f) for f in prev_frames]
         if self.p.normalize:  # take out global flicker between the training frames first
             g = self.p.gain_grid_px
-            ref = np.median(cur[:, ::g, ::g], axis=0) + 1.0
-            for arr in (cur, prev):
-                gains = np.median((arr[:, ::g, ::g] + 1.0) / ref, axis=tuple(range(1, arr.ndim)))
-                arr /= gains.reshape((-1,) + (1,) * (arr.ndim - 1))
-        lam = np.median(cur, axis=0)
-        sigma = 1.4826 * np.median(np.abs(cur - lam), axis=0)
-        tol = np.maximum(self.p.stationary_sigmas * sigma, self.p.stationary_floor)
-        still = np.abs(cur - lam) <= tol
-        still_prev = np.abs(prev - lam) <= tol
-        big = np.float32(1e6)
-        n = np.where(still, cur, big).min(axis=0)
-        m = np.where(still, cur, -big).max(axis=0)
-        both = still & still_prev
-        d = np.where(both, np.abs(cur - prev), 0.0).max(axis=0)
-        n = np.where(n > 1e5, lam, n)
-        m = np.where(m < -1e5, lam, m)
-        self.set_model(lam, n, m, d)
+            ref = np.median(np.stack([f[::g, ::g] for f in cur]).astype(np.float32), axis=0) + 1.0
+
+            def flat(f: np.ndarray) -> np.ndarray:
+                gain = float(np.median((f[::g, ::g].astype(np.float32) + 1.0) / ref))
+                return cv2.convertScaleAbs(f, alpha=1.0 / gain)
+
+            cur, prev = [flat(f) for f in cur], [flat(f) for f in prev]
+        lam = _kth_smallest(cur, (len(cur) - 1) // 2)
+        devs = [cv2.absdiff(f, lam) for f in cur]
+        mad = _kth_smallest(devs, (len(cur) - 1) // 2)
+        sig = np.float32(self.p.stationary_sigmas * 1.4826)
+        tol = np.clip(np.maximum(mad * sig, self.p.stationary_floor), 0, 255).astype(np.uint8)
+        n = np.full_like(lam, 255)
+        m = np.zeros_like(lam)
+        d = np.zeros_like(lam)
+        for f, fp, dev in zip(cur, prev, devs, strict=True):
+            still = cv2.compare(dev, tol, cv2.CMP_LE)
+            still_prev = cv2.compare(cv2.absdiff(fp, lam), tol, cv2.CMP_LE)
+            cv2.min(n, cv2.bitwise_or(f, cv2.bitwise_not(still)), dst=n)
+            cv2.max(m, cv2.bitwise_and(f, still), dst=m)
+            cv2.max(d, cv2.bitwise_and(cv2.absdiff(f, fp), cv2.bitwise_and(still, still_prev)), dst=d)
+        self.set_model(*(x.astype(np.float32) for x in (lam, n, m, d)))
 
     def set_model(self, median: np.ndarray, n: np.ndarray, m: np.ndarray, d: np.ndarray) -> None:
         """Install a model: temporal median, N, M, D (float arrays of the frame's shape)."""
