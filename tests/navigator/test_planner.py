@@ -92,3 +92,12 @@ def test_dijkstra_cost_field_agrees_with_astar(goal: tuple[float, float]) -> Non
     via_astar = plan(grid, (1.0, 1.0), goal)
     assert via_field is not None and via_astar is not None
     assert path_length_m(via_field) == pytest.approx(path_length_m(via_astar), rel=0.1)
+
+
+def test_remaining_distance_is_measured_along_the_path_past_waypoints() -> None:
+    from services.navigator.planner import remaining_m
+
+    path = [(0.0, 0.0), (2.0, 0.0), (2.0, 2.0)]
+    assert remaining_m(path, (0.0, 0.0)) == pytest.approx(4.0)
+    assert remaining_m(path, (2.1, 0.5)) == pytest.approx(1.5 + 0.1)
+    assert remaining_m(path, (1.0, 0.0)) > remaining_m(path, (2.0, 1.0))

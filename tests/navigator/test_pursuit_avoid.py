@@ -94,3 +94,39 @@ def test_unmapped_clutter_on_the_path_is_avoided_by_replanning() -> None:
     assert EventKind.GOAL_REACHED in kinds, kinds
     assert body.stalls == 0
     assert any(r.state.mode.value == "avoid" for r in results)
+
+
+def test_something_walking_at_the_robot_brakes_it_earlier_than_a_wall() -> None:
+    pic = SonarPicture(ROBOT, AvoidConfig())
+    closing = 0.0
+    gap = 2.0
+    for k in range(6):  # the gap shrinks at 1.5 m/s while the robot drives at 0.4 m/s
+        stamp = 1_000_000_000 + k * 100_000_000
+        pic.update(Sonar(stamp_ns=stamp, robot_id="r1", ranges_m={3: gap, 4: gap}, max_range_m=4.335))
+        closing = pic.closing_mps(gap + 0.0, stamp, 0.4, 0.0)
+        gap -= 0.15
+    assert closing == pytest.approx(1.1, abs=0.1)
+    pts = pic.points(stamp)
+    still = avoid(0.4, 0.0, pts, ROBOT, AvoidConfig(), turn_when_blocked=False)
+    coming = avoid(0.4, 0.0, pts, ROBOT, AvoidConfig(), turn_when_blocked=False, closing_mps=closing)
+    assert coming.v_mps < still.v_mps - 0.1
+
+
+def test_a_wall_approached_at_our_own_speed_is_not_closing() -> None:
+    pic = SonarPicture(ROBOT, AvoidConfig())
+    gap, closing = 2.0, 1.0
+    for k in range(6):
+        stamp = 1_000_000_000 + k * 100_000_000
+        closing = pic.closing_mps(gap, stamp, 0.4, 0.0)
+        gap -= 0.04
+    assert closing == pytest.approx(0.0, abs=0.05)
+
+
+def test_guard_forbids_driving_into_a_close_unmapped_reading_but_allows_backing_off() -> None:
+    from services.navigator.avoid import guard
+
+    ahead = np.array([[0.3, 0.05]])  # 9 cm ahead of the bumper
+    assert guard(0.3, ahead, ROBOT, AvoidConfig()) == 0.0
+    assert guard(-0.1, ahead, ROBOT, AvoidConfig()) == -0.1
+    beside_far = np.array([[0.1, 0.6]])
+    assert guard(0.3, beside_far, ROBOT, AvoidConfig()) == 0.3
