@@ -265,23 +265,27 @@ class ParticleFilter:
         self.last_beam_likelihood = float(per_beam)
         return self.last_beam_likelihood
 
+    def _lut_index(self, expected: np.ndarray, measured: np.ndarray) -> np.ndarray:
+        """Kernel-table index of each |measured − expected| (float32 / int32: the hot loop is memory-bound)."""
+        d = np.subtract(measured.astype(np.float32), expected, dtype=np.float32)
+        np.abs(d, out=d)
+        d *= np.float32(1.0 / self.config.kernel_lut_step_m)
+        d += np.float32(0.5)
+        idx = d.astype(np.int32)
+        np.minimum(idx, len(self.kernel_lut) - 1, out=idx)
+        return idx
+
     def _kernel_sum(self, expected: np.ndarray, measured: np.ndarray) -> tuple[np.ndarray, float]:
         """Paper: Σ over beams of the kernel LUT at |measured − expected|."""
-        idx = np.minimum(
-            (np.abs(measured - expected) * (1.0 / self.config.kernel_lut_step_m) + 0.5).astype(np.intp),
-            len(self.kernel_lut) - 1,
-        )
-        score = self.kernel_lut[idx].sum(axis=1)
+        idx = self._lut_index(expected, measured)
+        score = np.take(self.kernel_lut, idx).sum(axis=1)
         return score, float(score.mean() / max(1, expected.shape[1]))
 
     def _mixture(self, expected: np.ndarray, measured: np.ndarray) -> tuple[np.ndarray, float]:
         """AMCL beam model: z_hit·N(z; ẑ, σ) + z_short·λe^(−λz) [z < ẑ] + z_max·[z = max] + z_rand/max, ∏ beams."""
         c = self.config
-        idx = np.minimum(
-            (np.abs(measured - expected) * (1.0 / c.kernel_lut_step_m) + 0.5).astype(np.intp),
-            len(self.kernel_lut) - 1,
-        )
-        p = c.z_hit * self.kernel_lut[idx] / (c.kernel_sigma_m * math.sqrt(TWO_PI))
+        idx = self._lut_index(expected, measured)
+        p = c.z_hit * np.take(self.kernel_lut, idx) / (c.kernel_sigma_m * math.sqrt(TWO_PI))
         short = measured < expected
         p += np.where(short, c.z_short * c.lambda_short_per_m * np.exp(-c.lambda_short_per_m * measured), 0.0)
         at_max = measured >= self.max_range_m - 1e-3
@@ -300,10 +304,13 @@ class ParticleFilter:
         p, w = self.particles[near], self.weights[near]
         mass = float(w.sum())
         w = w / mass if mass > 0 else np.full(len(w), 1.0 / len(w))
-        x, y = float(w @ p[:, 0]), float(w @ p[:, 1])
-        theta = math.atan2(float(w @ np.sin(p[:, 2])), float(w @ np.cos(p[:, 2])))
+        # einsum, not @: BLAS threads on these thin products cost far more than they save on a busy machine.
+        x, y = float(np.einsum("i,i", w, p[:, 0])), float(np.einsum("i,i", w, p[:, 1]))
+        theta = math.atan2(
+            float(np.einsum("i,i", w, np.sin(p[:, 2]))), float(np.einsum("i,i", w, np.cos(p[:, 2])))
+        )
         resid = np.column_stack([p[:, 0] - x, p[:, 1] - y, wrap(p[:, 2] - theta)])
-        cov = (resid * w[:, None]).T @ resid
+        cov = np.einsum("ni,n,nj->ij", resid, w, resid)
         return Estimate(x, y, theta, cov, min(1.0, mass))
 
     # ---------------------------------------------------------------------------------------- resample

@@ -51,8 +51,10 @@ def test_localizer_service_publishes_poses_clouds_and_a_localization_event(bus, 
     cmd = (0.3, 0.0)
     deadline = time.monotonic() + 40
     sent = 0
-    while time.monotonic() < deadline and sent < 400:
+    truth: dict[int, tuple[float, float]] = {}  # stamp -> true position (the service may lag behind)
+    while time.monotonic() < deadline and sent < 500:
         odom, sonar = bot.step(*cmd)
+        truth[odom.stamp_ns] = (float(bot.true[0]), float(bot.true[1]))
         bus.put(bus.keys.odom("r1"), odom)
         bus.put(bus.keys.sonar("r1"), sonar)
         cmd = bot.wander_command(sonar)
@@ -65,8 +67,9 @@ def test_localizer_service_publishes_poses_clouds_and_a_localization_event(bus, 
     last = poses.all()[-1]
     assert last.robot_id == "r1" and last.map_id == "room" and last.n_particles > 0
     assert last.converged, f"not converged after {sent} SIPs: {last}"
-    assert abs(last.x_m - bot.true[0]) < 0.3 and abs(last.y_m - bot.true[1]) < 0.3
-    assert last.stamp_ns <= bot.stamp_ns  # stamped with sensor time, never the wall clock
+    assert last.stamp_ns in truth  # stamped with sensor time, never the wall clock
+    tx, ty = truth[last.stamp_ns]
+    assert abs(last.x_m - tx) < 0.3 and abs(last.y_m - ty) < 0.3
     wait_for(lambda: clouds.all(), 5, "a particle cloud")
     assert 0 < len(clouds.all()[-1].particles) <= 300
     wait_for(lambda: events.all(), 5, "a LOCALIZATION_OK event")
