@@ -21,6 +21,8 @@ class BlobParams:
     close_ksize: int = 9
     """morphological closing joins fragments of one object split by camouflage or shadow removal (0 disables)"""
     min_area_px: int = 80
+    max_blobs: int = 64
+    """at most this many blobs per frame, the largest (a flooded mask must not flood the bus or tracker)"""
     down: tuple[float, float] = (0.0, 1.0)
     """the image's down direction (u, v); (0, 1) for an upright camera"""
 
@@ -88,7 +90,7 @@ class BlobExtractor:
                 )
             )
         blobs.sort(key=lambda b: -b.area_px)
-        return blobs, labels
+        return blobs[: self.p.max_blobs], labels
 
     def _contact(self, labels: np.ndarray, i: int, x: int, y: int, w: int, h: int) -> tuple[float, float]:
         if self._upright:

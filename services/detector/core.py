@@ -31,6 +31,10 @@ class DetectorConfig:
     tracks: TrackParams = field(default_factory=TrackParams)
     pick: PickParams = field(default_factory=PickParams)
     zones: ZoneParams = field(default_factory=ZoneParams)
+    flood_frac: float = 0.5
+    flood_s: float = 5.0
+    """a mask more than flood_frac foreground for flood_s (the camera moved, the lights changed beyond
+    what normalization follows) means the model is wrong: relearn"""
 
 
 @dataclass(frozen=True)
@@ -55,6 +59,8 @@ class DetectorCore:
         self.zones = ZoneWatcher(config.cam_id, config.zones)
         self._shape: tuple[int, ...] | None = None
         self._last_ns: int | None = None
+        self._flood_since_ns: int | None = None
+        self.auto_relearns = 0
 
     def relearn(self) -> None:
         """Start a new empty-scene training period at the next frame."""
@@ -92,6 +98,15 @@ class DetectorCore:
             )  # fmt: skip
             return FrameResult(det, None, [])
         mask = self.extractor.clean(raw)
+        frac = float(np.count_nonzero(mask)) / (w * h)
+        if frac > self.cfg.flood_frac:
+            self._flood_since_ns = self._flood_since_ns or stamp_ns
+            if stamp_ns - self._flood_since_ns >= self.cfg.flood_s * 1e9:
+                self._flood_since_ns = None
+                self.auto_relearns += 1
+                self.relearn()
+        else:
+            self._flood_since_ns = None
         feats, _ = self.extractor.extract(mask)
         tracks = self.tracker.update(feats, stamp_ns)
         per_track, picks = self.picker.pick(tracks, stamp_ns, predictions)
@@ -124,7 +139,7 @@ class DetectorCore:
         ]
         det = Detections(
             stamp_ns=stamp_ns, cam_id=self.cfg.cam_id, frame_seq=frame_seq, width=w, height=h,
-            model_state="ready", foreground_frac=float(np.count_nonzero(mask)) / (w * h),
+            model_state="ready", foreground_frac=frac,
             blobs=blobs, robot=robot,
         )  # fmt: skip
         return FrameResult(det, mask, targets)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -154,3 +155,26 @@ def test_core_works_on_grey_frames_too() -> None:
     assert last.detections.model_state == "ready"
     assert len(last.detections.blobs) == 1
     assert last.detections.blobs[0].bbox[:2] == (60, 60)
+
+
+def test_core_relearns_by_itself_when_the_mask_stays_flooded() -> None:
+    rng = np.random.default_rng(4)
+    core = DetectorCore(DetectorConfig(cam_id="cam0", w4=W4Params(train_s=1.0, normalize=False), flood_s=1.0))
+    states = []
+    for i in range(int(4 * FPS)):
+        img = _scene(rng, None)
+        if i >= 20:  # the camera was turned: a different scene
+            img = np.ascontiguousarray(img[:, ::-1]) // 3 + np.uint8(150)
+        states.append(core.step(img, int(i * 1e9 / FPS), i).detections.model_state)
+    assert core.auto_relearns == 1
+    assert "learning" in states[25:] and states[-1] == "ready"
+
+
+def test_blob_count_per_frame_is_capped() -> None:
+    from services.detector.blobs import BlobExtractor, BlobParams
+
+    mask = np.zeros((200, 200), np.uint8)
+    mask[::20, ::20] = 255
+    mask = cv2.dilate(mask, np.ones((11, 11), np.uint8))
+    blobs, _ = BlobExtractor(BlobParams(close_ksize=0, min_area_px=10, max_blobs=16)).extract(mask)
+    assert len(blobs) == 16
