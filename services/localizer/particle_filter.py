@@ -88,7 +88,7 @@ class FilterConfig(BaseModel):
         default=None,
         ge=1,
         le=32,
-        description="fresh beams that make an update; None = every sonar of the set",
+        description="fresh beams that make an update; None = every sonar of the set heard in 2 s (>= 8)",
     )
     sonar_cycle_s: float | None = Field(
         default=None, gt=0, description="firing interval per array (ARCOS 40 ms): date readings within a SIP"
