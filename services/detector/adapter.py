@@ -112,6 +112,7 @@ class Detector:
         self.target_pub = ctx.publisher(keys.target(self.cam_id), Target, kind="command")
         self.last_mask_ns: int | None = None
         self.state = ""
+        self.auto_relearns = 0
         self.poses: dict[str, PoseEstimate] = {}
         self.pose_lock = threading.Lock()
         self.predicted: dict[str, tuple[int, tuple[float, float], float]] = {}
@@ -129,6 +130,9 @@ class Detector:
             self.ctx.count_drop(key, f"bad frame: {exc}")
             return
         self.det_pub.put(result.detections)
+        if self.core.auto_relearns != self.auto_relearns:
+            self.auto_relearns = self.core.auto_relearns
+            self.ctx.log.warning("mask flooded for %g s: relearning the background", self.core.cfg.flood_s)
         state = result.detections.model_state
         if state != self.state:
             self.state = state
