@@ -23,6 +23,7 @@ BENCHES = {
     "console": "services.console.bench",
 }
 EVALS = {
+    "detector": "services.detector.evaluate",
     "localizer": "services.localizer.evaluate",
     "mapstore": "services.mapstore.evaluate",
     "navigator": "services.navigator.evaluate",
