@@ -31,7 +31,7 @@ class IngestConfig:
     odom_buffer: int = 200  # odometry readings kept per robot (20 s at 10 Hz)
     max_odom_gap_ns: int = 250_000_000  # odometry is interpolated between readings at most this far apart
     pose_buffer: int = 64  # poses kept per robot
-    pending_max: int = 256  # detections waiting for a later pose, over all cameras
+    pending_max: int = 2048  # detections waiting for later odometry or a pose, over all cameras (a bound)
     robot_radius_m: dict[str, float] = field(default_factory=dict)  # robot id -> footprint radius
     default_radius_m: float = 0.25
     robots: tuple[str, ...] = ()  # robots served; empty = any robot that publishes a pose

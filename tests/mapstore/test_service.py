@@ -39,6 +39,15 @@ def _publish(bus, msgs, pace_every: int = 200) -> None:
             time.sleep(0.01)
 
 
+def _wait_ready(bus) -> None:
+    """The service's queryable is declared after its subscriptions: once it answers, it listens."""
+    req = LookupRequest(stamp_ns=0, cam_id="cam0", direction="pixel_to_ground", point=(1.0, 1.0))
+    wait_for(
+        lambda: bus.get(bus.keys.lookup("cam0"), req, LookupReply, timeout_s=0.5), 30.0, "lookup queryable"
+    )
+    time.sleep(0.5)  # and the router has had time to pass the subscriptions on
+
+
 def _config(tmp_path):
     return {"db_path": str(tmp_path / "samples.db"), "refit_period_s": 0.3, "coverage_period_s": 0.3}
 
@@ -50,7 +59,9 @@ def test_service_acknowledges_stored_samples_answers_lookups_and_publishes_cover
     bus.subscribe(bus.keys.sample("*"), CorrespondenceSample, samples)
     bus.subscribe(bus.keys.coverage("*"), Coverage, coverage)
     bus.subscribe(bus.keys.health("mapstore", "main"), Health, health)
-    start_service("mapstore", "main", config=_config(tmp_path))
+    cfg = _config(tmp_path)
+    start_service("mapstore", "main", config=cfg)
+    _wait_ready(bus)
     cam = synthetic.demo_camera()
     msgs, _ = synthetic.feed(cam, n=1200, seed=7)
     n_det = sum(isinstance(m, Detections) for m in msgs)
@@ -58,7 +69,10 @@ def test_service_acknowledges_stored_samples_answers_lookups_and_publishes_cover
     _publish(bus, [*msgs, unsure])
     wait_for(lambda: len(samples.snapshot()) >= n_det, 60.0, f"{n_det} acknowledged samples")
     got = samples.snapshot()
-    assert len({s.sample_id for s in got}) == n_det
+    assert len({s.sample_id for s in got}) == len(got) == n_det
+    store = SampleStore(cfg["db_path"])  # a second reader while the service writes (WAL)
+    assert store.count("cam0") == n_det
+    store.close()
     wait_for(
         lambda: any(c.samples == n_det and c.covered_frac > 0 for c in coverage.snapshot()), 60.0, "coverage"
     )
@@ -92,6 +106,7 @@ def test_service_killed_with_sigkill_keeps_every_acknowledged_sample(start_servi
     bus.subscribe(bus.keys.sample("*"), CorrespondenceSample, samples)
     cfg = _config(tmp_path)
     sp = start_service("mapstore", "main", config=cfg)
+    _wait_ready(bus)
     msgs, _ = synthetic.feed(synthetic.demo_camera(), n=3000, seed=8)
     feeder = threading.Thread(target=_publish, args=(bus, msgs, 20), daemon=True)
     feeder.start()
