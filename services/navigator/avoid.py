@@ -119,10 +119,12 @@ def guard(v_mps: float, points: np.ndarray, robot: RobotModel, config: AvoidConf
     in_corridor = np.abs(y) <= 0.5 * robot.width_m + config.corridor_margin_m
     ahead = in_corridor & (x > 0) & (x - robot.length_front_m < config.guard_m)
     behind = in_corridor & (x < 0) & (-robot.length_rear_m - x < config.guard_m)
-    near = np.hypot(x, y) < config.guard_radius_m
-    if v_mps > 0 and (ahead | (near & (x > 0.02))).any():
+    # Near the centre, only what lies within 45° of the direction of travel: driving past a thing beside
+    # the robot hardly brings it closer.
+    near = (np.hypot(x, y) < config.guard_radius_m) & (np.abs(y) < np.abs(x))
+    if v_mps > 0 and (ahead | (near & (x > 0))).any():
         return 0.0
-    if v_mps < 0 and (behind | (near & (x < -0.02))).any():
+    if v_mps < 0 and (behind | (near & (x < 0))).any():
         return 0.0
     return v_mps
 

@@ -62,6 +62,7 @@ class NavigatorConfig:
     stale_s: float = 1.0  # no sonar or pose this long: stop
     clutter_range_m: float = 1.5  # sonar hits this close that the map does not explain are clutter ...
     clutter_memory_s: float = 20.0  # ... remembered this long for replanning
+    clutter_persist_s: float = 1.5  # a cell hit over this long is static clutter, not a passer-by
     stall_backoff_s: float = 1.0  # after a wheel stall, do not drive for this long
     seed: int = 0
     planner: PlannerConfig = field(default_factory=PlannerConfig)
@@ -419,21 +420,38 @@ class NavigatorCore:
 
     def _plan_to(self, goal: Goal) -> list[tuple[float, float]] | None:
         assert self.pose is not None
-        grid = self._grid_with_clutter()
         start = (self.pose[0], self.pose[1])
-        path = plan(grid, start, (goal.x_m, goal.y_m), self.config.planner)
-        if path is None and grid is not self.grid:
-            path = plan(self.grid, start, (goal.x_m, goal.y_m), self.config.planner)
+        path = None
+        # All clutter first; then only what stayed put (a person's trail is not a wall); then the map alone.
+        for grid in (self._grid_with_clutter(), self._grid_with_clutter(persistent_only=True), self.grid):
+            path = plan(grid, start, (goal.x_m, goal.y_m), self.config.planner)
+            if path is not None:
+                break
         if path is not None:
             path[0] = start
         return path
 
-    def _grid_with_clutter(self) -> OccupancyGrid:
+    def _grid_with_clutter(self, persistent_only: bool = False) -> OccupancyGrid:
+        """The planning grid plus the unmapped sonar hits remembered; `persistent_only` keeps only cells hit
+        over at least `clutter_persist_s` (static clutter rather than people walking by)."""
         horizon = self._now_ns - int(self.config.clutter_memory_s * 1e9)
         self._clutter = [(t, p) for t, p in self._clutter if t >= horizon]
         if not self._clutter:
             return self.grid
-        return self.grid.with_obstacles(np.concatenate([p for _, p in self._clutter]))
+        points = np.concatenate([p for _, p in self._clutter])
+        if persistent_only:
+            stamps = np.concatenate([np.full(len(p), t) for t, p in self._clutter])
+            cells = self.grid.to_cell(points)
+            keys = cells[:, 0] * 100_000 + cells[:, 1]
+            order = np.argsort(keys)
+            keys, stamps, points = keys[order], stamps[order], points[order]
+            _, first, counts = np.unique(keys, return_index=True, return_counts=True)
+            span = np.maximum.reduceat(stamps, first) - np.minimum.reduceat(stamps, first)
+            keep = np.repeat(span >= self.config.clutter_persist_s * 1e9, counts)
+            points = points[keep]
+            if not len(points):
+                return self.grid
+        return self.grid.with_obstacles(points)
 
     def _mark_blocked(self, now: int) -> None:
         """No progress, the way shut or a stall: replan the goal with the clutter seen, or choose again."""
