@@ -35,9 +35,9 @@ class BucketGrid:
         d = np.arange(-self._reach, self._reach + 1, dtype=float)
         self._kernel = (d[:, None] ** 2 + d[None, :] ** 2 <= rb * rb + 1e-9).astype(np.float64)
         self.disc = np.zeros((3, self.rows, self.cols))
-        # Changes of bucket means not yet stamped into `disc`: (r, c) -> [d non-empty, d mean x, d mean y].
+        # Changes of bucket means not yet stamped into `disc`: (r, c, d non-empty, d mean x, d mean y).
         # Applied at the next lookup, so ingest stays cheap and a lookup always sees every added sample.
-        self._pending: dict[tuple[int, int], list[float]] = {}
+        self._pending: list[tuple[int, int, float, float, float]] = []
         self._tree: cKDTree | None = None
         self._tree_dirty = 0
         self.samples = 0
@@ -63,14 +63,8 @@ class BucketGrid:
         self.count[r, c] += 1
         self.sum_g[r, c] += (ground_x, ground_y)
         nx, ny = self._mean(r, c)
-        d = self._pending.get((r, c))
-        if d is None:
-            self._pending[(r, c)] = [1.0 if was_empty else 0.0, nx - ox, ny - oy]
-        else:
-            d[0] += 1.0 if was_empty else 0.0
-            d[1] += nx - ox
-            d[2] += ny - oy
-        if len(self._pending) >= 2000:  # bound the backlog (< 0.5 MB) when nobody looks up for a long time
+        self._pending.append((r, c, 1.0 if was_empty else 0.0, nx - ox, ny - oy))
+        if len(self._pending) >= 10_000:  # bound the backlog (~1 MB) when nobody looks up for a long time
             self.rebuild()
         self.samples += 1
         self._tree_dirty += 1
@@ -101,11 +95,11 @@ class BucketGrid:
             self.rebuild()
             return
         k = self._reach
-        for (r, c), d in self._pending.items():
+        for r, c, dn, dx, dy in self._pending:
             r0, r1 = max(r - k, 0), min(r + k + 1, self.rows)
             c0, c1 = max(c - k, 0), min(c + k + 1, self.cols)
             stamp = self._kernel[r0 - r + k : r1 - r + k, c0 - c + k : c1 - c + k]
-            self.disc[:, r0:r1, c0:c1] += np.asarray(d)[:, None, None] * stamp
+            self.disc[:, r0:r1, c0:c1] += np.array((dn, dx, dy))[:, None, None] * stamp
         self._pending.clear()
 
     def rebuild(self) -> None:

@@ -90,7 +90,8 @@ def near_edge_offset(
     if not fp.box:
         return fp.radius_m * nx, fp.radius_m * ny
     c, s = math.cos(theta_rad), math.sin(theta_rad)
-    pts = [(c * x - s * y, s * x + c * y) for x, y in fp.corners().tolist()]
+    f, r, w = fp.front_m, fp.rear_m, fp.half_width_m
+    pts = [(c * x - s * y, s * x + c * y) for x, y in ((f, w), (f, -w), (-r, -w), (-r, w))]
     proj = [px * nx + py * ny for px, py in pts]
     k = max(range(4), key=proj.__getitem__)
     ax, ay = pts[k]
