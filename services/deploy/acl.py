@@ -169,7 +169,7 @@ def access_for(identity: str, keys: Keys) -> Access:
 
 # (rule suffix, messages, flows) for each kind of use.
 _GRANTS: dict[str, list[tuple[str, list[str], list[str]]]] = {
-    "publish": [("pub", ["put", "delete"], ["ingress"]), ("pub-sub", ["declare_subscriber"], ["egress"])],
+    "publish": [("pub", ["put", "delete"], ["ingress"])],
     "subscribe": [("sub", ["declare_subscriber"], ["ingress"]), ("sub-data", ["put", "delete"], ["egress"])],
     "query": [("get", ["query"], ["ingress"]), ("get-reply", ["reply"], ["egress"])],
     "serve": [
@@ -223,6 +223,14 @@ def access_control(identities: list[str], routers: list[str], keys: Keys) -> dic
                 rule_id = f"{identity}/{suffix}"
                 rules.append(_rule(rule_id, messages, flows, key_exprs))
                 ids.append(rule_id)
+        # A declared publisher sends only while it knows of a matching subscriber, and subscribers declare
+        # wildcards (`cam/*/frame`) that no rule on a publisher's own key includes: so every identity hears of
+        # every subscription and queryable (what is subscribed, never the data).
+        rule_id = f"{identity}/declarations"
+        rules.append(
+            _rule(rule_id, ["declare_subscriber", "declare_queryable"], ["egress"], [keys.everything()])
+        )
+        ids.append(rule_id)
         subjects.append({"id": identity, "cert_common_names": [identity]})
         policies.append({"id": identity, "rules": ids, "subjects": [identity]})
     router_ids = list(dict.fromkeys(routers))

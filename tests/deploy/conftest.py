@@ -24,6 +24,7 @@ IDENTITIES = [
     "mapstore-main",
     "console-main",
     "alarm-siren1",
+    "recorder-main",
 ]
 
 
@@ -94,3 +95,21 @@ def session(secure_router: SecureRouter) -> Iterator[Callable[[str], Bus]]:
     yield open_as
     for bus in opened:
         bus.close()
+
+
+_PUBLISHERS: dict[tuple[int, str], object] = {}
+
+
+def send(bus: Bus, key: str, message, kind: str = "data") -> None:
+    """Publish as a service does: through a declared publisher (it sends only while it knows of a matching
+    subscriber, so a rule that hides subscriptions from publishers shows up here)."""
+    pub = _PUBLISHERS.get((id(bus), key))
+    if pub is None:
+        pub = _PUBLISHERS[(id(bus), key)] = bus.publisher(key, type(message), kind)  # type: ignore[arg-type]
+    pub.put(message)
+
+
+def send_both_ways(bus: Bus, key: str, message, kind: str = "data") -> None:
+    """An unauthorized attempt: through a declared publisher and as a plain put."""
+    send(bus, key, message, kind)
+    bus.put(key, message, kind)  # type: ignore[arg-type]

@@ -8,6 +8,7 @@ import time
 
 from schemas.messages import CameraFrame, EStop, Target, VelocityCommand
 from services.runtime import Bus
+from tests.deploy.conftest import send, send_both_ways
 from tests.support import wait_for
 
 QUIET_S = 0.4
@@ -71,14 +72,14 @@ def test_camera_identity_cannot_command_the_robot_but_the_navigator_can(session)
     navigator, camera = session("navigator-r1"), session("camera-cam0")
     key = navigator.keys.cmd_vel("r1")
     _deliver_until(
-        lambda: navigator.put(key, _cmd(0.1), "command"),
+        lambda: send(navigator, key, _cmd(0.1), "command"),
         lambda: inbox.has(lambda m: m.v_mps == 0.1),
         "the navigator's command at the bridge",
     )
     for _ in range(5):
-        camera.put(key, _cmd(0.7), "command")
+        send_both_ways(camera, key, _cmd(0.7), "command")
     _deliver_until(
-        lambda: navigator.put(key, _cmd(0.2), "command"),
+        lambda: send(navigator, key, _cmd(0.2), "command"),
         lambda: inbox.has(lambda m: m.v_mps == 0.2),
         "the navigator's later command",
     )
@@ -95,23 +96,26 @@ def test_camera_identity_cannot_submit_targets_or_estop_but_alarm_and_console_ca
     alarm, console, camera = session("alarm-siren1"), session("console-main"), session("camera-cam0")
     tkey = alarm.keys.target("cam0")
     _deliver_until(
-        lambda: alarm.put(tkey, _target("alarm-1"), "command"),
+        lambda: send(alarm, tkey, _target("alarm-1"), "command"),
         lambda: targets.has(lambda m: m.target_id == "alarm-1"),
         "the alarm's target",
     )
     for _ in range(5):
-        camera.put(tkey, _target("camera-1"), "command")
-        camera.put(
-            camera.keys.estop("*"), EStop(stamp_ns=1, robot_id="*", engaged=True, source="cli"), "command"
+        send_both_ways(camera, tkey, _target("camera-1"), "command")
+        send_both_ways(
+            camera,
+            camera.keys.estop("*"),
+            EStop(stamp_ns=1, robot_id="*", engaged=True, source="cli"),
+            "command",
         )
     _deliver_until(
-        lambda: console.put(tkey, _target("console-1"), "command"),
+        lambda: send(console, tkey, _target("console-1"), "command"),
         lambda: targets.has(lambda m: m.target_id == "console-1"),
         "the console's target",
     )
     estop = EStop(stamp_ns=2, robot_id="r1", engaged=True, source="alarm", reason="alarm")
     _deliver_until(
-        lambda: alarm.put(alarm.keys.estop("r1"), estop, "command"),
+        lambda: send(alarm, alarm.keys.estop("r1"), estop, "command"),
         lambda: estops.has(lambda m: m.source == "alarm"),
         "the alarm's e-stop",
     )
@@ -130,14 +134,14 @@ def test_camera_publishes_only_its_own_frames_and_only_authorized_identities_rea
     cam0, cam1 = session("camera-cam0"), session("camera-cam1")
     seq = iter(range(1, 10_000))
     _deliver_until(
-        lambda: cam0.put(cam0.keys.frame("cam0"), _frame("cam0", next(seq)), "frame"),
+        lambda: send(cam0, cam0.keys.frame("cam0"), _frame("cam0", next(seq)), "frame"),
         lambda: seen.has(lambda m: m.cam_id == "cam0"),
         "cam0's frame at the console",
     )
     for i in range(5):
-        cam0.put(cam0.keys.frame("cam1"), _frame("cam1", 100 + i), "frame")  # impersonating cam1
+        send_both_ways(cam0, cam0.keys.frame("cam1"), _frame("cam1", 100 + i), "frame")  # impersonating cam1
     _deliver_until(
-        lambda: cam1.put(cam1.keys.frame("cam1"), _frame("cam1", next(seq)), "frame"),
+        lambda: send(cam1, cam1.keys.frame("cam1"), _frame("cam1", next(seq)), "frame"),
         lambda: seen.has(lambda m: m.cam_id == "cam1"),
         "cam1's own frame at the console",
     )

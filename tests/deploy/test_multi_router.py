@@ -14,7 +14,7 @@ from schemas.messages import CameraFrame, Target, VelocityCommand
 from services.deploy.certs import make_certs
 from services.deploy.site import endpoint, router_config, write_json5
 from services.runtime import Bus, BusConfig
-from tests.deploy.conftest import IDENTITIES, start_router, stop
+from tests.deploy.conftest import IDENTITIES, send, send_both_ways, start_router, stop
 from tests.support import free_port_number, wait_for
 
 HOSTS = ("server", "camhost", "robot")
@@ -96,7 +96,7 @@ def test_rules_hold_across_routers_and_traffic_resumes_after_the_hub_restarts(si
 
         def frame_arrives() -> bool:
             n = len(frames)
-            camera.put(camera.keys.frame("cam0"), _frame(next(seq)), "frame")
+            send(camera, camera.keys.frame("cam0"), _frame(next(seq)), "frame")
             time.sleep(0.05)
             return len(frames) > n
 
@@ -104,11 +104,11 @@ def test_rules_hold_across_routers_and_traffic_resumes_after_the_hub_restarts(si
         # The camera, on its own router, tries to drive the robot and to send a target; both are denied at the
         # camera host's router, while the alarm's target crosses to the robot's router.
         for _ in range(5):
-            camera.put(camera.keys.cmd_vel("r1"), _cmd(0.9), "command")
-            camera.put(camera.keys.target("cam0"), _target("from-camera"), "command")
+            send_both_ways(camera, camera.keys.cmd_vel("r1"), _cmd(0.9), "command")
+            send_both_ways(camera, camera.keys.target("cam0"), _target("from-camera"), "command")
         wait_for(
             lambda: (
-                alarm.put(alarm.keys.target("cam0"), _target("from-alarm"), "command")
+                send(alarm, alarm.keys.target("cam0"), _target("from-alarm"), "command")
                 or any(t.target_id == "from-alarm" for t in targets)
             ),
             10.0,
@@ -116,7 +116,7 @@ def test_rules_hold_across_routers_and_traffic_resumes_after_the_hub_restarts(si
         )
         wait_for(
             lambda: (
-                navigator.put(navigator.keys.cmd_vel("r1"), _cmd(0.1), "command")
+                send(navigator, navigator.keys.cmd_vel("r1"), _cmd(0.1), "command")
                 or any(c.v_mps == 0.1 for c in cmds)
             ),
             10.0,
