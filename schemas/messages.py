@@ -246,6 +246,12 @@ class LookupRequest(Message):
     direction: Literal["pixel_to_ground", "ground_to_pixel"]
     point: tuple[float, float] = Field(description="pixel (u, v) or ground (x m, y m)")
     method: Literal["default", "buckets", "fitted"] = "default"
+    robot_heading_rad: float | None = Field(
+        default=None,
+        description="ground_to_pixel only: `point` is a robot's centre with this heading, and the answer is "
+        "where that robot's ground-contact point appears (the near edge of its footprint)",
+    )
+    robot_id: Id | None = Field(default=None, description="with robot_heading_rad: whose footprint")
 
 
 class LookupReply(Message):

@@ -199,11 +199,31 @@ class MapStore:
             return Answer(False, None, None, method, f"no table for camera {cam_id!r}")
         return t.ground_to_pixel(x, y, method)
 
+    def robot_to_pixel(
+        self,
+        cam_id: str,
+        x: float,
+        y: float,
+        theta_rad: float,
+        robot_id: str | None = None,
+        method: str = "default",
+    ) -> Answer:
+        """Where a robot (centre x, y, heading) appears in a camera: its ground-contact pixel."""
+        t = self.tables.get(cam_id)
+        if t is None:
+            return Answer(False, None, None, method, f"no table for camera {cam_id!r}")
+        fp = self.footprint_of(robot_id) if robot_id else self.cfg.default_footprint
+        return t.robot_to_pixel(x, y, theta_rad, fp, method)
+
     def lookup(self, req: LookupRequest) -> LookupReply:
         """Answer a bus lookup request."""
-        a = (self.pixel_to_ground if req.direction == "pixel_to_ground" else self.ground_to_pixel)(
-            req.cam_id, req.point[0], req.point[1], req.method
-        )
+        x, y = req.point
+        if req.direction == "pixel_to_ground":
+            a = self.pixel_to_ground(req.cam_id, x, y, req.method)
+        elif req.robot_heading_rad is not None:
+            a = self.robot_to_pixel(req.cam_id, x, y, req.robot_heading_rad, req.robot_id, req.method)
+        else:
+            a = self.ground_to_pixel(req.cam_id, x, y, req.method)
         return LookupReply(
             stamp_ns=req.stamp_ns,
             cam_id=req.cam_id,

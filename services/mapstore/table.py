@@ -297,6 +297,25 @@ class CameraTable:
             return Answer(False, None, None, m, "outside the covered area")
         return Answer(True, (r[0], r[1]), r[2], m)
 
+    def robot_to_pixel(
+        self, x: float, y: float, theta_rad: float, fp: Footprint, method: str = "default"
+    ) -> Answer:
+        """Where a robot with its centre at (x, y) and this heading appears: its ground-contact pixel.
+
+        The near edge depends on n̂ at the pixel being sought: two rounds from the centre's pixel suffice.
+        """
+        if not all(math.isfinite(a) for a in (x, y, theta_rad)):
+            return Answer(False, None, None, self._method(method), "non-finite robot pose")
+        if not self.direction.known or self.fitted is None:
+            return self.ground_to_pixel(x, y, method)
+        gx, gy = x, y
+        for _ in range(2):
+            u, v = self.fitted.raw_inverse_many(np.array([[gx, gy]]))[0].tolist()
+            if not (math.isfinite(u) and math.isfinite(v)):
+                break
+            gx, gy = self.shift(u, v, x, y, theta_rad, fp)
+        return self.ground_to_pixel(gx, gy, method)
+
     # ------------------------------------------------------------------------------------ coverage
     def coverage_grid(self) -> tuple[int, int, np.ndarray]:
         """(cols, rows, quality row-major) on the coarse cell grid, for the default method."""

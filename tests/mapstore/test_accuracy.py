@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from schemas.messages import LookupRequest
 from services.mapstore import synthetic
+from services.mapstore.direction import Footprint
 from tests.mapstore.helpers import click_errors, fed_store
 
 
@@ -105,3 +107,23 @@ def test_too_few_samples_give_unknown_not_a_guess(tmp_path):
     assert not a.known and "not learned" in a.reason
     assert not ms.pixel_to_ground("nocam", 1, 1).known
     ms.store.close()
+
+
+def test_robot_pose_to_pixel_finds_its_contact_pixel_not_its_centre(clean):
+    ms, cam = clean
+    rng = np.random.default_rng(6)
+    poses = np.column_stack([rng.uniform(1.5, 6.5, 100), rng.uniform(1.5, 4.5, 100), rng.uniform(-3, 3, 100)])
+    truth, ok = synthetic.contact_pixels(cam, poses, Footprint())
+    near, centre = [], []
+    for (x, y, th), t, good in zip(poses, truth, ok, strict=True):
+        req = LookupRequest(
+            stamp_ns=1, cam_id="cam0", direction="ground_to_pixel", point=(x, y), robot_heading_rad=th
+        )
+        a = ms.lookup(req)
+        b = ms.ground_to_pixel("cam0", x, y)
+        if good and a.known and b.known:
+            near.append(np.hypot(a.point[0] - t[0], a.point[1] - t[1]))
+            centre.append(np.hypot(b.point[0] - t[0], b.point[1] - t[1]))
+    assert len(near) > 50
+    assert np.median(near) < 1.5
+    assert np.median(centre) > 5.0  # asking with the centre would miss the robot's contact by many pixels
