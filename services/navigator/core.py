@@ -138,6 +138,7 @@ class NavigatorCore:
         self._clutter: list[tuple[int, np.ndarray]] = []
         self._blocked_since_ns: int | None = None
         self._backoff_until_ns = 0
+        self._backoff_v = 0.0
         self._wander_cell: tuple[int, int] | None = None
         self._wander_path: list[tuple[float, float]] | None = None
         self._wander_ns = 0
@@ -195,6 +196,7 @@ class NavigatorCore:
         if stalled and not self.stalled:
             self.stall_count += 1
             self._backoff_until_ns = msg.stamp_ns + int(self.config.stall_backoff_s * 1e9)
+            self._backoff_v = self._away_from_contact()
             self._mark_blocked(msg.stamp_ns)
         self.stalled = stalled
         self.estop_button = msg.estop_pressed
@@ -340,7 +342,9 @@ class NavigatorCore:
             self._track_blocked(now, result.blocked and v > 0.05)
             v, w = result.v_mps, result.omega_radps
             if now < self._backoff_until_ns:
-                v = 0.0  # after a stall, hold still: what hit us may be walking through
+                # After a stall: ease away from a mapped wall we touched; otherwise hold still (what hit us
+                # may be a person walking through).
+                v, w = self._backoff_v, 0.0
             v, w = self.limiter.limit(v, w, now)
             guarded = guard(
                 v,
@@ -521,6 +525,21 @@ class NavigatorCore:
             return
         self._wander_cell, self._wander_path = choice
         self._wander_visits = int(self.memory.visits[self._wander_cell])
+
+    def _away_from_contact(self) -> float:
+        """-0.1 m/s when the nearest mapped wall is ahead of the robot, +0.1 when behind, 0 when none is
+        within touching distance (then the contact was unmapped: a person or clutter)."""
+        if self.pose is None or not self.localized:
+            return 0.0
+        x, y, th = self.pose
+        r = self.robot.radius_m + 0.1
+        if float(self.grid.clearance_at(np.array([[x, y]]))[0]) > r:
+            return 0.0
+        h = self.grid.resolution_m
+        probe = np.array([[x + h, y], [x - h, y], [x, y + h], [x, y - h]])
+        c = self.grid.clearance_at(probe)
+        gx, gy = c[0] - c[1], c[2] - c[3]  # clearance grows away from the wall
+        return 0.1 if gx * math.cos(th) + gy * math.sin(th) > 0 else -0.1
 
     def _unmapped(self, points_robot: np.ndarray) -> np.ndarray:
         """The robot-frame points the prior map does not explain (all of them while not localized)."""

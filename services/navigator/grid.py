@@ -69,12 +69,13 @@ class OccupancyGrid:
         """(N,) bool: the robot's centre may be at these points."""
         return self.clearance_at(xy) >= self.inflation_m
 
-    def segment_traversable(self, a_xy: np.ndarray, b_xy: np.ndarray) -> bool:
-        """True when every point of the straight segment a→b is traversable (sampled at half a cell)."""
+    def segment_traversable(self, a_xy: np.ndarray, b_xy: np.ndarray, extra_m: float = 0.0) -> bool:
+        """True when every point of the straight segment a→b (sampled at half a cell) keeps the inflation
+        distance plus `extra_m` from the walls."""
         a, b = np.asarray(a_xy, dtype=np.float64), np.asarray(b_xy, dtype=np.float64)
         n = max(2, int(np.ceil(np.linalg.norm(b - a) / (0.5 * self.resolution_m))) + 1)
         t = np.linspace(0.0, 1.0, n)[:, None]
-        return bool(self.is_traversable(a + t * (b - a)).all())
+        return bool((self.clearance_at(a + t * (b - a)) >= self.inflation_m + extra_m).all())
 
     def nearest_traversable(self, xy: tuple[float, float], max_dist_m: float) -> tuple[float, float] | None:
         """The traversable cell centre nearest to a point, within `max_dist_m`; None when there is none."""

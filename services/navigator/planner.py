@@ -25,6 +25,7 @@ class PlannerConfig:
     preferred_clearance_m: float = 0.35  # beyond the inflation radius; closer cells cost more
     clearance_weight: float = 1.5  # cost multiplier at the inflation boundary is 1 + weight
     snap_m: float = 0.5  # how far a start/goal outside inflated free space may be moved onto it
+    shortcut_extra_m: float = 0.08  # shortcuts keep this much more than the inflation (pursuit cuts corners)
 
 
 def cell_cost(grid: OccupancyGrid, config: PlannerConfig) -> np.ndarray:
@@ -96,15 +97,18 @@ def astar(
     return pts  # type: ignore[return-value]
 
 
-def shortcut(grid: OccupancyGrid, path: list[tuple[float, float]]) -> list[tuple[float, float]]:
-    """String pulling: from each kept point, jump to the farthest later point in straight line of sight."""
+def shortcut(
+    grid: OccupancyGrid, path: list[tuple[float, float]], extra_m: float = 0.0
+) -> list[tuple[float, float]]:
+    """String pulling: from each kept point, jump to the farthest later point in straight line of sight
+    (keeping `extra_m` beyond the inflation, so path following that cuts corners still clears them)."""
     if len(path) <= 2:
         return list(path)
     out = [path[0]]
     i = 0
     while i < len(path) - 1:
         j = len(path) - 1
-        while j > i + 1 and not grid.segment_traversable(np.asarray(path[i]), np.asarray(path[j])):
+        while j > i + 1 and not grid.segment_traversable(np.asarray(path[i]), np.asarray(path[j]), extra_m):
             j -= 1
         out.append(path[j])
         i = j
@@ -145,7 +149,7 @@ def plan(
 ) -> list[tuple[float, float]] | None:
     """A* then shortcutting: the path the robot follows, or None when the goal is unreachable."""
     raw = astar(grid, start_xy, goal_xy, config)
-    return None if raw is None else shortcut(grid, raw)
+    return None if raw is None else shortcut(grid, raw, (config or PlannerConfig()).shortcut_extra_m)
 
 
 class CostField:
@@ -208,4 +212,5 @@ class CostField:
             chain.append(p)
         chain.reverse()
         cells = np.stack([np.asarray(chain) // cols, np.asarray(chain) % cols], axis=1)
-        return shortcut(self.grid, [tuple(map(float, p)) for p in self.grid.to_xy(cells)])
+        pts = [tuple(map(float, p)) for p in self.grid.to_xy(cells)]
+        return shortcut(self.grid, pts, self.config.shortcut_extra_m)
