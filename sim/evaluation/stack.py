@@ -178,7 +178,12 @@ class CameraStack:
         predictions = {}
         for rid, pose in poses.items():
             req = LookupRequest(
-                stamp_ns=stamp, cam_id=self.cam_id, direction="ground_to_pixel", point=(pose.x_m, pose.y_m)
+                stamp_ns=stamp,
+                cam_id=self.cam_id,
+                direction="ground_to_pixel",
+                point=(pose.x_m, pose.y_m),
+                robot_heading_rad=pose.theta_rad,
+                robot_id=rid,
             )
             reply: LookupReply = store.lookup(req)
             if reply.known and reply.point is not None:
