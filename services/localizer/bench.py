@@ -3,8 +3,9 @@
 The map is a 10 × 10 m room with interior walls and furniture (BENCH_MAP). Readings are the exact ray-cast
 ranges of the 8 front sonars from a fixed true pose, so the cloud goes from uniform to concentrated during a
 run, as in use. One update = drift + update + estimate + resample + diffuse (`ParticleFilter.step`).
-Rates are the best of `--repeats` timed runs, per wall-clock second (the named figures) and per CPU second
-of this process (`*_per_cpu_s`: what one free core does, when the machine is shared and busy).
+Rates: the named figures are 1 / the median wall-clock time of one update over `--repeats` runs; the
+`*_per_cpu_s` figures are the best run's updates per CPU second of this process (what one free core does
+when the machine is shared and busy).
 The default profile fires all 16 sonars per update (16 rays per particle instead of 8).
 """
 
@@ -42,24 +43,26 @@ TRUE_POSE = np.array([[4.2, 5.1, 0.6]])
 def updates_per_s(
     profile: str, caster: str, n: int, updates: int, repeats: int, cache_dir: str
 ) -> tuple[float, float]:
-    """Best rate of `repeats` runs of `updates` filter cycles with n particles: (per wall s, per CPU s)."""
+    """Rates of `repeats` runs of `updates` filter cycles with n particles: (per wall s, per CPU s)."""
     robot = robot_model("p3dx")
     config = profile_config(profile, caster=caster, n_particles=n)
     ray_caster = make_caster(BENCH_MAP, robot, config, cache_dir)
     free = FreeSpace(BENCH_MAP, clearance_m=config.free_clearance_m)
     sonars = robot.front_sonars() if config.sonar_set == "front" else robot.sonars
     mounts = np.array([(s.x_m, s.y_m, s.heading_rad) for s in sonars])
-    best_wall = best_cpu = 0.0
+    walls: list[float] = []
+    best_cpu = 0.0
     for r in range(repeats):
         pf = ParticleFilter(config, free, ray_caster, np.random.default_rng(r))
         ranges = pf.expected_ranges(TRUE_POSE, mounts)[0]
         pf.step((0.0, 0.0, 0.0), mounts, ranges)  # warm-up
-        t0, c0 = time.perf_counter(), time.process_time()
+        c0 = time.process_time()
         for _ in range(updates):
+            t0 = time.perf_counter()
             pf.step((0.02, 0.0, 0.01), mounts, ranges)
-        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-        best_wall = max(best_wall, updates / wall)
-        best_cpu = max(best_cpu, updates / max(cpu, 1e-9))
+            walls.append(time.perf_counter() - t0)
+        best_cpu = max(best_cpu, updates / max(time.process_time() - c0, 1e-9))
+    best_wall = 1.0 / float(np.median(walls))
     return best_wall, best_cpu
 
 

@@ -49,7 +49,6 @@ class FilterConfig(BaseModel):
     kernel_sigma_m: float = Field(
         default=0.15, gt=0, description="Gaussian kernel width (both models' hit term)"
     )
-    kernel_lut_step_m: float = Field(default=0.005, gt=0)
     z_hit: float = 0.75
     z_short: float = 0.1
     z_max: float = 0.05
@@ -167,7 +166,7 @@ def wrap(angle_rad: np.ndarray) -> np.ndarray:
 
 def gaussian_kernel_lut(sigma_m: float, step_m: float, max_m: float) -> np.ndarray:
     """The 1-D Gaussian kernel exp(−d² / 2σ²) tabulated at d = 0, step, 2·step, … up to max_m."""
-    d = np.arange(0.0, max_m + step_m, step_m)
+    d = step_m * np.arange(int(math.ceil(max_m / step_m)) + 1)
     return np.exp(-0.5 * (d / sigma_m) ** 2)
 
 
@@ -180,9 +179,9 @@ class ParticleFilter:
         self.caster = caster
         self.rng = rng
         self.max_range_m = caster.max_range_m
-        self.kernel_lut = gaussian_kernel_lut(
-            config.kernel_sigma_m, config.kernel_lut_step_m, 2 * self.max_range_m
-        )
+        # The 1-D Gaussian kernel per millimetre of range difference, and the mixture's hit term from it.
+        self.kernel_lut = gaussian_kernel_lut(config.kernel_sigma_m, 0.001, self.max_range_m + 0.002)
+        self.hit_lut = config.z_hit * self.kernel_lut / (config.kernel_sigma_m * math.sqrt(TWO_PI))
         self.w_slow = 0.0
         self.w_fast = 0.0
         self.last_beam_likelihood = 0.0  # mean per-beam likelihood of the last update
@@ -245,17 +244,23 @@ class ParticleFilter:
 
     # ------------------------------------------------------------------------------------------ update
     def expected_ranges(self, poses: np.ndarray, mounts: np.ndarray) -> np.ndarray:
-        """Ray-cast ranges (P, B) for poses (P, 3) and sonar mounting poses (B, 3) in the robot frame."""
+        """Ray-cast ranges in metres (P, B) for poses (P, 3) and sonar mounting poses (B, 3), robot frame."""
         return self.caster.cast_poses(poses, mounts)
 
     def update(self, mounts: np.ndarray, ranges_m: np.ndarray) -> float:
-        """Weight particles by the sonar readings; returns the mean per-beam likelihood (for recovery)."""
-        expected = self.expected_ranges(self.particles, mounts)
-        measured = np.minimum(ranges_m, self.max_range_m)
+        """Weight particles by the sonar readings; returns the mean per-beam likelihood (for recovery).
+
+        Ranges are compared in whole millimetres, so |measured − expected| indexes the kernel table directly.
+        """
+        expected_mm = self.caster.cast_poses_mm(self.particles, mounts)
+        measured_mm = np.rint(np.clip(ranges_m, 0.0, self.max_range_m) * 1000.0).astype(np.int32)
+        diff_mm = expected_mm.astype(np.int32)
+        diff_mm -= measured_mm
+        np.abs(diff_mm, out=diff_mm)
         if self.config.beam_model == "kernel_sum":
-            raw, per_beam = self._kernel_sum(expected, measured)
+            raw, per_beam = self._kernel_sum(diff_mm)
         else:
-            raw, per_beam = self._mixture(expected, measured)
+            raw, per_beam = self._mixture(diff_mm, expected_mm, measured_mm)
         raw = np.where(self.free_space.contains(self.particles[:, 0], self.particles[:, 1]), raw, 0.0)
         total = raw.sum()
         if not np.isfinite(total) or total <= 0:
@@ -265,34 +270,25 @@ class ParticleFilter:
         self.last_beam_likelihood = float(per_beam)
         return self.last_beam_likelihood
 
-    def _lut_index(self, expected: np.ndarray, measured: np.ndarray) -> np.ndarray:
-        """Kernel-table index of each |measured − expected| (float32 / int32: the hot loop is memory-bound)."""
-        d = np.subtract(measured.astype(np.float32), expected, dtype=np.float32)
-        np.abs(d, out=d)
-        d *= np.float32(1.0 / self.config.kernel_lut_step_m)
-        d += np.float32(0.5)
-        idx = d.astype(np.int32)
-        np.minimum(idx, len(self.kernel_lut) - 1, out=idx)
-        return idx
-
-    def _kernel_sum(self, expected: np.ndarray, measured: np.ndarray) -> tuple[np.ndarray, float]:
+    def _kernel_sum(self, diff_mm: np.ndarray) -> tuple[np.ndarray, float]:
         """Paper: Σ over beams of the kernel LUT at |measured − expected|."""
-        idx = self._lut_index(expected, measured)
-        score = np.take(self.kernel_lut, idx).sum(axis=1)
-        return score, float(score.mean() / max(1, expected.shape[1]))
+        score = np.take(self.kernel_lut, diff_mm).sum(axis=1)
+        return score, float(score.mean() / max(1, diff_mm.shape[1]))
 
-    def _mixture(self, expected: np.ndarray, measured: np.ndarray) -> tuple[np.ndarray, float]:
+    def _mixture(
+        self, diff_mm: np.ndarray, expected_mm: np.ndarray, measured_mm: np.ndarray
+    ) -> tuple[np.ndarray, float]:
         """AMCL beam model: z_hit·N(z; ẑ, σ) + z_short·λe^(−λz) [z < ẑ] + z_max·[z = max] + z_rand/max, ∏ beams."""
         c = self.config
-        idx = self._lut_index(expected, measured)
-        p = c.z_hit * np.take(self.kernel_lut, idx) / (c.kernel_sigma_m * math.sqrt(TWO_PI))
-        short = measured < expected
-        p += np.where(short, c.z_short * c.lambda_short_per_m * np.exp(-c.lambda_short_per_m * measured), 0.0)
-        at_max = measured >= self.max_range_m - 1e-3
-        p += np.where(at_max, c.z_max, 0.0) + c.z_rand / self.max_range_m
-        log_p = np.log(p).sum(axis=1) * c.beam_exponent
-        raw = np.exp(log_p - log_p.max())
-        per_beam = np.exp(np.log(p).mean(axis=1))  # geometric mean: independent of the number of beams
+        z_m = measured_mm * 0.001
+        short_term = c.z_short * c.lambda_short_per_m * np.exp(-c.lambda_short_per_m * z_m)  # per beam
+        at_max = np.where(measured_mm >= round(self.max_range_m * 1000) - 1, c.z_max, 0.0)  # per beam
+        p = np.take(self.hit_lut, diff_mm) + (at_max + c.z_rand / self.max_range_m)
+        p += np.where(measured_mm < expected_mm, short_term, 0.0)
+        log_p = np.log(p)
+        total = log_p.sum(axis=1) * c.beam_exponent
+        raw = np.exp(total - total.max())
+        per_beam = np.exp(log_p.mean(axis=1))  # geometric mean: independent of the number of beams
         return raw, float(per_beam.mean())
 
     # ---------------------------------------------------------------------------------------- estimate
@@ -301,7 +297,7 @@ class ParticleFilter:
         best = self.particles[int(np.argmax(self.weights))]
         d2 = (self.particles[:, 0] - best[0]) ** 2 + (self.particles[:, 1] - best[1]) ** 2
         near = d2 <= self.config.estimate_radius_m**2
-        p, w = self.particles[near], self.weights[near]
+        p, w = np.compress(near, self.particles, axis=0), np.compress(near, self.weights)
         mass = float(w.sum())
         w = w / mass if mass > 0 else np.full(len(w), 1.0 / len(w))
         # einsum, not @: BLAS threads on these thin products cost far more than they save on a busy machine.
@@ -327,7 +323,7 @@ class ParticleFilter:
             positions = (self.rng.random() + np.arange(n_keep)) / n_keep
             idx = np.searchsorted(np.cumsum(self.weights), positions * self.weights.sum())
         idx = np.minimum(idx, self.n - 1)
-        kept = self.particles[idx]
+        kept = np.take(self.particles, idx, axis=0)  # faster than fancy indexing
         self.particles = (
             np.concatenate([kept, self.free_space.sample(self.rng, n_random)]) if n_random else kept
         )

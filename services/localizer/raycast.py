@@ -42,6 +42,10 @@ class Caster(Protocol):
         """Ranges (P, B) for robot poses (P, 3) and sensor mounting poses (B, 3) in the robot frame."""
         ...
 
+    def cast_poses_mm(self, poses: np.ndarray, mounts: np.ndarray) -> np.ndarray:
+        """`cast_poses` in whole millimetres (an integer array)."""
+        ...
+
 
 def sensor_poses(poses: np.ndarray, mounts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Map-frame sensor positions and headings (P, B) for robot poses (P, 3) and mounts (B, 3)."""
@@ -169,6 +173,10 @@ class ExactCaster:
     def cast_poses(self, poses: np.ndarray, mounts: np.ndarray) -> np.ndarray:
         """Ranges (P, B) from each robot pose's sensors."""
         return self.cast(*sensor_poses(poses, mounts))
+
+    def cast_poses_mm(self, poses: np.ndarray, mounts: np.ndarray) -> np.ndarray:
+        """Ranges (P, B) in whole millimetres."""
+        return np.rint(self.cast_poses(poses, mounts) * 1000.0).astype(np.int32)
 
 
 @dataclass(frozen=True)
@@ -304,29 +312,45 @@ class TableCaster:
         return self._flat[idx] * np.float32(0.001)
 
     def cast_poses(self, poses: np.ndarray, mounts: np.ndarray) -> np.ndarray:
-        """Ranges (P, B) from each robot pose's sensors: `cast` fused with the mounting transform, in grid
-        units and float32 / int32 (the hot path: ~10x fewer passes over memory than the general route)."""
+        """Ranges (P, B) in metres from each robot pose's sensors."""
+        return self.cast_poses_mm(poses, mounts) * np.float32(0.001)
+
+    def cast_poses_mm(self, poses: np.ndarray, mounts: np.ndarray) -> np.ndarray:
+        """Ranges (P, B) in mm (uint16, as stored) from each robot pose's sensors: `cast` fused with the
+        mounting transform, in grid units and float32 / int32.
+
+        Computed as (B, P) — the long axis innermost, which numpy broadcasts several times faster — and
+        returned transposed (a view)."""
         s = self.spec
-        f32 = np.float32
-        th = poses[:, 2].astype(f32)
-        c, sn = np.cos(th)[:, None], np.sin(th)[:, None]
-        mx = (mounts[:, 0] * self._inv_res).astype(f32)
-        my = (mounts[:, 1] * self._inv_res).astype(f32)
-        gx = ((poses[:, 0] - s.x0_m) * self._inv_res + 0.5).astype(f32)[:, None] + c * mx - sn * my
-        gy = ((poses[:, 1] - s.y0_m) * self._inv_res + 0.5).astype(f32)[:, None] + sn * mx + c * my
-        np.clip(gx, 0, s.nx - 1, out=gx)
-        np.clip(gy, 0, s.ny - 1, out=gy)
-        gk = (th * f32(self._theta_scale) + f32(0.5 + 64 * s.n_theta))[:, None] + (
-            mounts[:, 2] * self._theta_scale
-        ).astype(f32)
+        th = poses[:, 2].astype(np.float32)
+        # Positions as complex numbers in grid units: sensor = base + e^{iθ} · mount, two passes over (B, P).
+        # Robot positions are clamped far enough inside the grid that every sensor lands on it.
+        margin = self._mount_reach(mounts)
+        base = np.empty(len(poses), dtype=np.complex64)
+        base.real = np.clip((poses[:, 0] - s.x0_m) * self._inv_res + 0.5, margin, s.nx - 1 - margin)
+        base.imag = np.clip((poses[:, 1] - s.y0_m) * self._inv_res + 0.5, margin, s.ny - 1 - margin)
+        rot = np.empty(len(poses), dtype=np.complex64)
+        rot.real = np.cos(th)
+        rot.imag = np.sin(th)
+        mount = ((mounts[:, 0] + 1j * mounts[:, 1]) * self._inv_res).astype(np.complex64)[:, None]
+        grid = rot * mount
+        grid += base
+        # A multiple of 2π large enough to make every heading positive, so truncation is floor.
+        gk = (mounts[:, 2] * self._theta_scale + (0.5 + 64 * s.n_theta)).astype(np.float32)[:, None] + th * (
+            np.float32(self._theta_scale)
+        )
         k = gk.astype(np.int32)
         if self._theta_mask:
             np.bitwise_and(k, self._theta_mask, out=k)
         else:
             np.remainder(k, s.n_theta, out=k)
-        idx = gx.astype(np.int32)
+        idx = grid.real.astype(np.int32)
         idx *= s.ny
-        idx += gy.astype(np.int32)
+        idx += grid.imag.astype(np.int32)
         idx *= s.n_theta
         idx += k
-        return np.take(self._flat, idx) * f32(0.001)
+        return np.take(self._flat, idx).T
+
+    def _mount_reach(self, mounts: np.ndarray) -> float:
+        """Grid cells between the robot centre and its farthest sensor, plus one."""
+        return float(np.max(np.hypot(mounts[:, 0], mounts[:, 1]), initial=0.0)) * self._inv_res + 1.0

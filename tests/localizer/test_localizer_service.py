@@ -52,7 +52,12 @@ def test_localizer_service_publishes_poses_clouds_and_a_localization_event(bus, 
     deadline = time.monotonic() + 40
     sent = 0
     truth: dict[int, tuple[float, float]] = {}  # stamp -> true position (the service may lag behind)
-    while time.monotonic() < deadline and sent < 500:
+
+    def near_truth(p: PoseEstimate) -> bool:
+        tx, ty = truth[p.stamp_ns]
+        return p.converged and abs(p.x_m - tx) < 0.3 and abs(p.y_m - ty) < 0.3
+
+    while time.monotonic() < deadline and sent < 800:
         odom, sonar = bot.step(*cmd)
         truth[odom.stamp_ns] = (float(bot.true[0]), float(bot.true[1]))
         bus.put(bus.keys.odom("r1"), odom)
@@ -61,15 +66,13 @@ def test_localizer_service_publishes_poses_clouds_and_a_localization_event(bus, 
         sent += 1
         time.sleep(0.02)
         got = poses.all()
-        if len(got) > 80 and got[-1].converged:
+        if len(got) > 60 and near_truth(got[-1]):
             break
     wait_for(lambda: poses.all(), 10, "pose estimates")
     last = poses.all()[-1]
     assert last.robot_id == "r1" and last.map_id == "room" and last.n_particles > 0
-    assert last.converged, f"not converged after {sent} SIPs: {last}"
-    assert last.stamp_ns in truth  # stamped with sensor time, never the wall clock
-    tx, ty = truth[last.stamp_ns]
-    assert abs(last.x_m - tx) < 0.3 and abs(last.y_m - ty) < 0.3
+    assert all(p.stamp_ns in truth for p in poses.all())  # stamped with sensor time, never the wall clock
+    assert near_truth(last), f"no converged pose near the truth after {sent} SIPs: {last}"
     wait_for(lambda: clouds.all(), 5, "a particle cloud")
     assert 0 < len(clouds.all()[-1].particles) <= 300
     wait_for(lambda: events.all(), 5, "a LOCALIZATION_OK event")

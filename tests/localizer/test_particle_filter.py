@@ -42,9 +42,9 @@ def test_drift_moves_each_particle_by_the_odometry_delta_in_its_own_frame():
 
 
 def test_kernel_lut_is_a_gaussian_of_the_range_difference():
-    lut = gaussian_kernel_lut(0.1, 0.01, 1.0)
-    assert lut[0] == 1.0
-    assert abs(lut[10] - math.exp(-0.5)) < 1e-9
+    lut = gaussian_kernel_lut(0.1, 0.001, 1.0)
+    assert lut[0] == 1.0 and len(lut) == 1001
+    assert abs(lut[100] - math.exp(-0.5)) < 1e-9
 
 
 @pytest.mark.parametrize("profile", ["paper", "default"])
@@ -65,8 +65,9 @@ def test_paper_score_is_the_sum_of_per_beam_kernels():
     expected = pf.expected_ranges(pose, MOUNTS)[0]
     measured = expected.copy()
     measured[:3] += 0.1  # three beams one sigma off, five exact
-    score, _ = pf._kernel_sum(expected[None], measured)
-    assert abs(score[0] - (5 + 3 * math.exp(-0.5))) < 0.05
+    diff_mm = np.abs(np.rint((measured - expected) * 1000)).astype(np.int32)[None]
+    score, _ = pf._kernel_sum(diff_mm)
+    assert abs(score[0] - (5 + 3 * math.exp(-0.5))) < 0.01
 
 
 def test_paper_resampling_redistributes_four_percent_uniformly():
