@@ -216,7 +216,7 @@ class Detector:
             for pose in poses:
                 req = LookupRequest(
                     stamp_ns=pose.stamp_ns, cam_id=self.cam_id, direction="ground_to_pixel",
-                    point=(pose.x_m, pose.y_m),
+                    point=(pose.x_m, pose.y_m), robot_heading_rad=pose.theta_rad, robot_id=pose.robot_id,
                 )  # fmt: skip
                 try:
                     replies = self.ctx.get(key, req, LookupReply, timeout_s=0.3)
