@@ -194,12 +194,17 @@ def summarize(episodes: list[Episode], window: int) -> dict:
     def stat(values: np.ndarray, q: float) -> float | None:
         return round(float(np.percentile(values, q)), 4) if len(values) else None
 
+    def finite(value: float) -> float | None:  # JSON has no infinity: "never" is null
+        return value if math.isfinite(value) else None
+
     return {
         "runs": len(episodes),
         "converged_within_30_frac": round(float(np.mean([c is not None and c <= 30 for c in conv])), 3),
-        "converged_updates_median": float(np.median([c if c is not None else math.inf for c in conv])),
-        "converged_flag_updates_median": float(
-            np.median([e.converged_flag_at or math.inf for e in episodes])
+        "converged_updates_median": finite(
+            float(np.median([c if c is not None else math.inf for c in conv]))
+        ),
+        "converged_flag_updates_median": finite(
+            float(np.median([e.converged_flag_at or math.inf for e in episodes]))
         ),
         "track_err_m_median": stat(track, 50),
         "track_err_m_p95": stat(track, 95),
