@@ -48,10 +48,13 @@ class Caster(Protocol):
 
 
 def sensor_poses(poses: np.ndarray, mounts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Map-frame sensor positions and headings (P, B) for robot poses (P, 3) and mounts (B, 3)."""
-    x, y, th = poses[:, 0:1], poses[:, 1:2], poses[:, 2:3]
+    """Map-frame sensor positions and headings (P, B) for robot poses (P, 3) and mounts (B, 3).
+
+    Computed as (B, P) (numpy broadcasts far faster with the long axis innermost) and returned transposed."""
+    x, y, th = poses[:, 0], poses[:, 1], poses[:, 2]
     c, s = np.cos(th), np.sin(th)
-    return x + c * mounts[:, 0] - s * mounts[:, 1], y + s * mounts[:, 0] + c * mounts[:, 1], th + mounts[:, 2]
+    mx, my, mh = mounts[:, 0:1], mounts[:, 1:2], mounts[:, 2:3]
+    return (x + c * mx - s * my).T, (y + s * mx + c * my).T, (th + mh).T
 
 
 def segment_factors(segments: np.ndarray) -> np.ndarray:
