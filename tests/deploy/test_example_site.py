@@ -93,3 +93,22 @@ def test_compose_file_runs_the_example_manifests_services() -> None:
             service, _, instance = ident.partition("-")
             assert in_profile[ident]["command"][:4] == ["service", service, "--id", instance]
             assert in_profile[ident]["network_mode"] == "host"
+
+
+def test_certificates_name_their_identity_and_keys_are_private(tmp_path: Path) -> None:
+    from cryptography import x509
+
+    from services.deploy.certs import make_certs as make
+
+    issued = make(tmp_path, "site-ca", ["camera-cam0"], {"server": ["10.0.0.2", "server.lan"]})
+    by_id = {i.identity: i for i in issued}
+    assert common_name(by_id["camera-cam0"].cert) == "camera-cam0"
+    router = x509.load_pem_x509_certificate(by_id["router-server"].cert.read_bytes())
+    san = router.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    assert "10.0.0.2" in {str(a) for a in san.get_values_for_type(x509.IPAddress)}
+    assert "server.lan" in san.get_values_for_type(x509.DNSName)
+    for path in [tmp_path / "ca.key", by_id["camera-cam0"].key, by_id["router-server"].key]:
+        assert path.stat().st_mode & 0o077 == 0, f"{path} is readable by others"
+    ca_before = (tmp_path / "ca.crt").read_bytes()
+    make(tmp_path, "site-ca", ["navigator-r1"], {})
+    assert (tmp_path / "ca.crt").read_bytes() == ca_before, "a second run must reuse the CA"
