@@ -176,3 +176,20 @@ def test_gating_skips_updates_until_the_robot_has_moved_far_enough():
     track = drive(loc, bot, 60)  # ~1.8 m at 0.3 m/s
     assert 3 <= len(track) <= 12
     assert loc.stats.gated > 30
+
+
+def test_all_sonar_set_waits_for_every_ring_heard_from_and_copes_without_a_rear_ring():
+    loc = make_localizer("paper", sonar_set="all")
+    loc.on_odometry(_odom(1_000, 0, 0, 0))
+    front = Sonar(stamp_ns=2_000, robot_id="r1", ranges_m={i: 2.0 for i in range(8)}, max_range_m=4.335)
+    est, _ = loc.on_sonar(front)
+    assert est is not None  # no rear ring heard: 8 front beams make an update
+    both = Sonar(stamp_ns=3_000, robot_id="r1", ranges_m={i: 2.0 for i in range(16)}, max_range_m=4.335)
+    assert loc.on_sonar(both)[0] is not None
+    rear_only = Sonar(
+        stamp_ns=4_000, robot_id="r1", ranges_m={i: 2.0 for i in range(8, 16)}, max_range_m=4.335
+    )
+    assert loc.on_sonar(rear_only)[0] is None  # the front ring is still heard from: wait for it
+    front_again = Sonar(stamp_ns=5_000, robot_id="r1", ranges_m={i: 2.0 for i in range(8)}, max_range_m=4.335)
+    est, _ = loc.on_sonar(front_again)
+    assert est is not None and loc.stats.updates == 3
