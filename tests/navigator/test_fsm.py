@@ -191,3 +191,33 @@ def test_stale_sonar_stops_the_robot() -> None:
         core.on_pose(body.pose_msg())
         res = core.step(body.t_ns)
     assert res is not None and res.command.v_mps == 0.0 and res.state.mode is NavMode.IDLE
+
+
+def test_odd_inputs_do_not_crash_the_core() -> None:
+    from schemas.messages import PoseEstimate, Sonar
+
+    core, body = _setup(wander="explore")
+    far = PoseEstimate(
+        stamp_ns=body.t_ns + 1,
+        robot_id="r1",
+        map_id="x",
+        x_m=500.0,
+        y_m=-300.0,
+        theta_rad=9.0,
+        covariance=(0.0,) * 9,
+        converged=True,
+        confidence=1.0,
+        n_particles=1,
+    )
+    core.on_pose(far)
+    core.on_sonar(
+        Sonar(stamp_ns=body.t_ns + 1, robot_id="r1", ranges_m={3: 0.0, 20: 1.0, 31: 9.0}, max_range_m=4.335)
+    )
+    res = core.step(body.t_ns + 2)
+    assert res.state.robot_id == "r1"
+    target = _target(body)
+    core.on_target(target)
+    core.on_lookup_reply(target, _answer(target, (1e6, -1e6)))  # far off the map
+    assert [e.kind for e in core.step(body.t_ns + 3).events] == [EventKind.GOAL_REJECTED]
+    core.on_lookup_reply(_target(body, target_id="never-asked"), _answer(target, (7.0, 4.0)))
+    assert core.goal is None, "a reply nobody asked for is ignored"
