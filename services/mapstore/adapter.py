@@ -93,6 +93,7 @@ def start(ctx: ServiceContext, settings: Settings) -> None:
     batch: list[Message] = []
     seen = Counter(ms.rejections())
     newest_det_ns = [0]
+    pose_seen_wall_ns = [ctx.now_ns()]
 
     def publish_samples(rows: list[SampleRow]) -> None:
         for r in rows:  # already committed: acknowledging is safe
@@ -132,6 +133,8 @@ def start(ctx: ServiceContext, settings: Settings) -> None:
     def on_message(msg: Message, _key: str) -> None:
         if isinstance(msg, Detections):
             newest_det_ns[0] = max(newest_det_ns[0], msg.stamp_ns)
+        else:
+            pose_seen_wall_ns[0] = ctx.now_ns()
         if not batch:
             ctx.call_soon(drain)  # runs after the messages already queued: one commit for all of them
         batch.append(msg)
@@ -171,8 +174,10 @@ def start(ctx: ServiceContext, settings: Settings) -> None:
             pub.put(cov)
 
     def housekeeping() -> None:
-        # Detections still waiting for a later pose after 1 s of camera time will not get one.
-        publish_samples(ms.flush_older_than(newest_det_ns[0] - 1_000_000_000))
+        # When poses and odometry have stopped (2 s of wall time), sightings waiting for them will not get
+        # them: resolve those 1 s (camera time) older than the newest with what there is.
+        if ctx.now_ns() - pose_seen_wall_ns[0] > 2_000_000_000:
+            publish_samples(ms.flush_older_than(newest_det_ns[0] - 1_000_000_000))
         report_rejections()
         for cam in ms.refit_due():
             t = ms.tables[cam]

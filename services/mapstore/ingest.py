@@ -30,7 +30,7 @@ class IngestConfig:
     max_pose_age_ns: int = 1_500_000_000  # with odometry: how far a pose may be carried
     odom_buffer: int = 200  # odometry readings kept per robot (20 s at 10 Hz)
     max_odom_gap_ns: int = 250_000_000  # odometry is interpolated between readings at most this far apart
-    pose_buffer: int = 64  # poses kept per robot
+    pose_buffer: int = 512  # poses kept per robot (a sighting stream lagging the pose stream still pairs)
     pending_max: int = 2048  # detections waiting for later odometry or a pose, over all cameras (a bound)
     robot_radius_m: dict[str, float] = field(default_factory=dict)  # robot id -> footprint radius
     default_radius_m: float = 0.25

@@ -194,3 +194,18 @@ def test_sparse_poses_are_carried_to_the_sighting_stamp_by_odometry(store):
         assert abs(math.remainder(row.robot_theta - th, math.tau)) < 0.002
     # Without carrying, the nearest pose would be up to 0.2 s (8 cm of travel) off.
     assert max(abs(r.stamp_ns - r.pose_stamp_ns) for r in out) > 0.1e9
+
+
+@pytest.mark.parametrize("first", ["poses", "sightings"])
+def test_sightings_pair_whichever_stream_arrives_first(tmp_path, first):
+    # Two keys, two publishers: the bus keeps each stream's order but not their interleaving.
+    msgs, _ = synthetic.feed(synthetic.demo_camera(), n=450, seed=5)
+    dets = [m for m in msgs if isinstance(m, Detections)]
+    poses = [m for m in msgs if isinstance(m, PoseEstimate)]
+    ms = MapStore(SampleStore(tmp_path / "s.db"))
+    ordered = poses + dets if first == "poses" else dets + poses
+    for k in range(0, len(ordered), 40):
+        ms.ingest(ordered[k : k + 40])
+    assert ms.accepted == len(dets)
+    assert not ms.rejections()
+    ms.store.close()
