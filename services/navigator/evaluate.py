@@ -54,6 +54,19 @@ class LockstepRun:
         self.stalls_people = 0
         self._stalled = False
         self.trajectory: list[tuple[float, float]] = []
+        self.table_oracle = None  # ground points (N, 2) -> answered (N,) bool, for table probes
+
+    def use_true_visibility_for_table_probes(self) -> None:
+        """Answer the core's table probes from the cameras' true visibility (see `tick`)."""
+        cams = [self.sim.renderer(c.id) for c in self.sim.world.cameras]
+
+        def answered(xy: np.ndarray) -> np.ndarray:
+            out = np.zeros(len(xy), bool)
+            for cam in cams:
+                out |= cam.ground_visible(xy)
+            return out
+
+        self.table_oracle = answered if cams else None
 
     @property
     def t_ns(self) -> int:
@@ -107,6 +120,11 @@ class LockstepRun:
                 n_particles=0,
             )
         )
+        if self.table_oracle is not None and self._seq % 10 == 0:
+            # Stand-in for the mapping store's answers to the navigator's ground->pixel probes: a visited
+            # point is answered when some camera truly sees it (a store that learned from that visit).
+            for xy in self.core.table_probes(20):
+                self.core.on_table_answer(xy, bool(self.table_oracle(np.asarray([xy]))[0]))
         result = self.core.step(self.t_ns)
         sim.set_command(rid, result.command.v_mps, result.command.omega_radps)
         stalled = sim.robot(rid).stalled
@@ -279,6 +297,7 @@ def eval_coverage(world: str, minutes: float, seed: int, config: NavigatorConfig
     out: dict = {"coverage_world": world, "coverage_minutes": minutes}
     for mode in ("explore", "random"):
         run = LockstepRun(world, seed, replace(config, wander=mode))
+        run.use_true_visibility_for_table_probes()
         target, _, origin = visible_floor(run)
         at_margin, _, _ = visible_floor(run, centre_clearance_m=run.core.grid.inflation_m)
         for _ in range(int(round(minutes * 60 / DT_S))):
@@ -326,6 +345,7 @@ def main(argv: list[str]) -> int:
         "cruise speed for time",
         "pose_source": "simulator true pose (localizer not in the loop)",
         "goal_source": "true ground point (mapping store not in the loop)",
+        "table_probe_source": "coverage: true camera visibility of visited points (mapping store stand-in)",
     }
     if "goals" in only:
         report |= eval_goals(goal_world, args.goals, args.seed, config)

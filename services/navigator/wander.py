@@ -41,6 +41,8 @@ class WanderConfig:
     min_cost_m: float = 0.6  # cells nearer than this are covered on the way anyway
     gain_radius_m: float = 0.6  # the need within this radius of a cell is what visiting it gains
     edge_weight: float = 0.0  # extra utility for cells bordering swept floor or walls (sweeps without holes)
+    hidden_discount: float = 0.0  # how much less unvisited floor is worth amid floor no table answers
+    hidden_radius_m: float = 0.9  # ... judged over this radius
     lane_every: int = 0  # >0: only every n-th row of cells is a target (boustrophedon lanes); 0: any cell
     rechoose_s: float = 6.0  # choose again at least this often
     blacklist_s: float = 20.0  # a cell the robot could not reach is skipped this long
@@ -132,6 +134,16 @@ class ExplorationMemory:
         lacked = (v > 0) & (self.table_known == -1)
         need[lacked] = self.config.revisit_need / v[lacked]
         need[self.table_known == 1] = 0.0
+        if self.config.hidden_discount > 0 and (self.table_known != 0).any():
+            # Unvisited floor among visited floor no camera answered is likely out of every camera's view
+            # too: worth less (the tables can only learn what a camera sees).
+            k = _disk(self.config.hidden_radius_m / self.cell_m).astype(np.float64)
+            asked = ndimage.convolve((self.table_known != 0).astype(np.float64), k, mode="constant")
+            lacking = ndimage.convolve((self.table_known == -1).astype(np.float64), k, mode="constant")
+            with np.errstate(invalid="ignore", divide="ignore"):
+                hidden = np.where(asked > 0, lacking / asked, 0.0)
+            unvisited = v == 0
+            need[unvisited] *= 1.0 - self.config.hidden_discount * hidden[unvisited]
         return np.where(self.coverable, need, 0.0)
 
     def explored_frac(self, region: np.ndarray | None = None) -> float:
