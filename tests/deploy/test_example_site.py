@@ -78,7 +78,7 @@ def test_each_example_router_config_runs_in_zenoh(host: str, tmp_path: Path) -> 
 def test_compose_file_runs_the_example_manifests_services() -> None:
     import yaml
 
-    compose = yaml.safe_load((REPO / "deploy" / "compose.yaml").read_text())
+    compose = yaml.safe_load((REPO / "deploy" / "compose.yml").read_text())
     site, base = load_site(SITE)
     for h in site.hosts:
         manifest = load_manifest(base / h.manifest)

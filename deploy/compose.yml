@@ -1,5 +1,6 @@
+# (.yml, not .yaml: every deploy/*.yaml is an `intercept up` manifest.)
 # The example site (deploy/sites/example) in containers: one profile per host. On each host:
-#   docker compose -f deploy/compose.yaml --profile camera-host up -d      # or robot-r1, server
+#   docker compose -f deploy/compose.yml --profile camera-host up -d      # or robot-r1, server
 # Prerequisites on every host: /etc/intercept/tls (ca.crt and that host's .crt/.key from
 # `intercept deploy certs --site deploy/sites/example/site.yaml`), /etc/intercept/*.yaml (the services' settings),
 # and the image (`docker build -f deploy/Dockerfile -t intercept:0.1.0 .`).
