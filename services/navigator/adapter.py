@@ -50,7 +50,7 @@ class Settings(ServiceSettings):
     control_rate_hz: float = Field(default=10.0, gt=0, le=100)
     lookup_timeout_s: float = Field(default=1.0, gt=0)
     wander: Literal["explore", "random", "off"] = "explore"
-    goal_tolerance_m: float = Field(default=0.3, gt=0)
+    goal_tolerance_m: float = Field(default=0.1, gt=0)
     inflation_margin_m: float = Field(default=0.1, ge=0)
     grid_resolution_m: float = Field(default=0.1, gt=0.01, le=0.5)
     probe_period_s: float = Field(

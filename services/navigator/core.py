@@ -53,7 +53,7 @@ class NavigatorConfig:
     robot_id: str = "r1"
     grid_resolution_m: float = 0.1
     inflation_margin_m: float = 0.1  # added to the robot radius
-    goal_tolerance_m: float = 0.3
+    goal_tolerance_m: float = 0.1
     wander: WanderMode = "explore"
     progress_m: float = 0.15  # remaining distance must shrink by this much ...
     blocked_s: float = 3.0  # ... within this long, or the plan counts as blocked

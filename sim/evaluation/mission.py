@@ -32,7 +32,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from schemas.messages import EventKind, LookupRequest, Target, TargetSource
+from schemas.messages import EventKind, LookupRequest, PoseEstimate, Target, TargetSource
 from services.mapstore.core import CoreConfig, MapStore
 from services.mapstore.storage import SampleStore
 from services.navigator.planner import path_length_m, plan
@@ -133,17 +133,19 @@ class Mission:
                 or math.hypot(x - self.truth.path[rid][-1][0], y - self.truth.path[rid][-1][1]) > 0.05
             ):
                 self.truth.path[rid].append((x, y))
-        poses = []
+        messages: list = []
         for rid, stack in self.robots.items():
-            for pose in stack.sense(sim):
-                poses.append(pose)
+            for msg in stack.sense(sim):
+                messages.append(msg)
+                if not isinstance(msg, PoseEstimate):
+                    continue
+                pose = msg
                 if pose.converged:
                     tx, ty, tth = self._truth_at(rid, (pose.stamp_ns - stamp_ns(0.0)) / 1e9)
                     self.truth.track_err_m[rid].append(math.hypot(pose.x_m - tx, pose.y_m - ty))
                     self.truth.heading_err_rad[rid].append(
                         abs(math.atan2(math.sin(pose.theta_rad - tth), math.cos(pose.theta_rad - tth)))
                     )
-        messages: list = list(poses)
         latest = {
             rid: s.last_pose
             for rid, s in self.robots.items()

@@ -83,9 +83,10 @@ class RobotStack:
         self.events: list[NavEvent] = []
         self.converged_at_s: float | None = None
 
-    def sense(self, sim: Simulation) -> list[PoseEstimate]:
-        """Take the robot's new SIPs through the protocol path into the localizer and navigator."""
-        poses = []
+    def sense(self, sim: Simulation) -> list[Odometry | PoseEstimate]:
+        """Take the robot's new SIPs through the protocol path into the localizer and navigator; returns
+        the odometry and pose messages the bus would carry (in order)."""
+        out: list[Odometry | PoseEstimate] = []
         for snap in sim.snapshots_since(self.robot_id, self.seq):
             self.seq = snap.seq
             stamp = stamp_ns(snap.t_s)
@@ -94,6 +95,7 @@ class RobotStack:
                 pose = self.integrator.update(sip)
                 odom = odometry_message(self.robot_id, stamp, pose, sip)
                 self.last_odom = odom
+                out.append(odom)
                 self.localizer.on_odometry(odom)
                 self.navigator.on_odom(odom)
                 sonar = sonar_message(self.robot_id, stamp, sip, self.model.sonar_max_range_m)
@@ -106,8 +108,8 @@ class RobotStack:
                     self.navigator.on_pose(estimate)
                     if estimate.converged and self.converged_at_s is None:
                         self.converged_at_s = snap.t_s
-                    poses.append(estimate)
-        return poses
+                    out.append(estimate)
+        return out
 
     def act(self, sim: Simulation, t_s: float) -> StepResult:
         """One navigator step; its command goes to the robot clamped as the bridge clamps it."""
