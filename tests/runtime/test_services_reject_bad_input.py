@@ -24,6 +24,7 @@ def _configs(tmp_path) -> dict[str, dict]:
     return {
         "bridge": {"port": "socket://127.0.0.1:9"},
         "console": {"port": 0, "map_file": PAPER_MAP},
+        "detector": {"robots": ["r1"]},
         "localizer": {"map_file": PAPER_MAP},
         "mapstore": {"db_path": str(tmp_path / "samples.db")},
         "navigator": {"map_file": PAPER_MAP},
@@ -77,8 +78,9 @@ def _health(bus: Bus, service: str, instance: str, timeout_s: float = 8.0) -> He
     return got[-1]
 
 
-# The recorder is not here: it stores raw bytes, whatever they are, without acting on them (tests/recorder).
-@pytest.mark.parametrize("service", ["bridge", "console", "localizer", "mapstore", "navigator"])
+# Not here: the camera subscribes to nothing (it reads a capture device), and the recorder stores raw bytes,
+# whatever they are, without acting on them (tests/recorder).
+@pytest.mark.parametrize("service", ["bridge", "console", "detector", "localizer", "mapstore", "navigator"])
 def test_service_drops_and_counts_malformed_input_on_every_key_and_keeps_serving(
     service, bus, start_service, tmp_path
 ):
