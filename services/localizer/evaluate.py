@@ -26,10 +26,10 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from schemas.messages import Odometry, Sonar
 from schemas.robot_model import robot_model
 from services.localizer.localizer import Localizer
 from services.localizer.particle_filter import FilterConfig, profile_config
+from sim.evaluation.stack import BridgePath
 
 TOL_XY_M = 0.25
 TOL_THETA_RAD = 0.25
@@ -118,34 +118,15 @@ def run_episode(
     errors: list[tuple[float, float]] = []
     flags: list[bool] = []
     kidnapped_at: int | None = None
-    seq = 0
+    bridge = BridgePath(robot_id, model)
     state: dict = {}
     stuck_s = 0.0
     while len(errors) < kidnap_after + window and sim.t_s < 3600:
         sim.step(0.1)
-        for snap in sim.snapshots_since(robot_id, seq):
-            seq = snap.seq
-            stamp_ns = int(round(snap.t_s * 1e9))
-            loc.on_odometry(
-                Odometry(
-                    stamp_ns=stamp_ns,
-                    robot_id=robot_id,
-                    x_m=snap.odom_x_m,
-                    y_m=snap.odom_y_m,
-                    theta_rad=snap.odom_theta_rad,
-                    v_mps=(snap.left_mps + snap.right_mps) / 2,
-                    omega_radps=snap.omega_radps,
-                    left_stall=snap.left_stall,
-                    right_stall=snap.right_stall,
-                    motors_enabled=snap.motors_enabled,
-                )
-            )
-            sonar = Sonar(
-                stamp_ns=stamp_ns,
-                robot_id=robot_id,
-                ranges_m={r.index: r.range_m for r in snap.sonar},
-                max_range_m=model.sonar_max_range_m,
-            )
+        for odom, sonar in bridge.messages(sim):
+            loc.on_odometry(odom)
+            if sonar is None:
+                continue
             est, _ = loc.on_sonar(sonar)
             if est is None:
                 continue

@@ -28,9 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
-from schemas.messages import Detections, Odometry, RobotSighting, Sonar
+from schemas.messages import Detections, RobotSighting
 from services.mapstore.core import MapStore
 from services.mapstore.storage import SampleStore
+from sim.evaluation.stack import BridgePath, stamp_ns
 
 
 def _wrong_sighting(det: Detections, rng: np.random.Generator, floor_uv: np.ndarray) -> Detections:
@@ -99,45 +100,28 @@ def run(
         t = sim.t_s
         for c in cams:
             r = sim.renderer(c).render(t, [], sim.people())
-            detectors[c].step(r.image_bgr, int(round(t * 1e9)), frame_seq)
+            detectors[c].step(r.image_bgr, stamp_ns(t), frame_seq)
         frame_seq += 1
     # 2. Wander: navigator drives, detector and localizer feed the store.
-    seq = max((s.seq for s in sim.snapshots_since(rid, 0)), default=0)
+    bridge = BridgePath(rid, model)
+    bridge.skip_to_now(sim)
     n_ticks = int(round(minutes * 60 / DT_S))
     for _ in range(n_ticks):
         run_.tick()
         msgs: list = []
-        for snap in sim.snapshots_since(rid, seq):
-            seq = snap.seq
-            stamp = int(round(snap.t_s * 1e9))
-            odom = Odometry(
-                stamp_ns=stamp,
-                robot_id=rid,
-                x_m=snap.odom_x_m,
-                y_m=snap.odom_y_m,
-                theta_rad=snap.odom_theta_rad,
-                v_mps=(snap.left_mps + snap.right_mps) / 2,
-                omega_radps=snap.omega_radps,
-                left_stall=snap.left_stall,
-                right_stall=snap.right_stall,
-                motors_enabled=snap.motors_enabled,
-            )
+        for odom, sonar in bridge.messages(sim):
             loc.on_odometry(odom)
             msgs.append(odom)
             for d in detectors.values():
                 d.on_odometry(odom)
-            sonar = Sonar(
-                stamp_ns=stamp,
-                robot_id=rid,
-                ranges_m={s.index: max(0.0, s.range_m) for s in snap.sonar},
-                max_range_m=model.sonar_max_range_m,
-            )
+            if sonar is None:
+                continue
             est, _ = loc.on_sonar(sonar)
             if est is not None:
                 msgs.append(est)
                 stats["poses"] += 1
                 stats["poses_converged"] += int(est.converged)
-        stamp = int(round(sim.t_s * 1e9))
+        stamp = stamp_ns(sim.t_s)
         for c in cams:
             r = sim.render(c)
             det = detectors[c].step(r.image_bgr, stamp, frame_seq).detections

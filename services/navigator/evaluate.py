@@ -29,10 +29,11 @@ from dataclasses import replace
 import numpy as np
 from scipy import ndimage
 
-from schemas.messages import EventKind, LookupReply, Odometry, PoseEstimate, Sonar, Target
+from schemas.messages import EventKind, LookupReply, PoseEstimate, Target
 from schemas.robot_model import robot_model
 from services.navigator.core import NavigatorConfig, NavigatorCore
 from services.navigator.planner import PlannerConfig, path_length_m, plan
+from sim.evaluation.stack import BridgePath, stamp_ns
 
 DT_S = 0.1
 
@@ -49,7 +50,7 @@ class LockstepRun:
         self.prior_map = self.sim.world.load_prior_map()
         self.core = NavigatorCore(self.prior_map, self.model, replace(config, robot_id=self.robot_id))
         # Other robots in the world stand still where they start.
-        self._seq = 0
+        self.bridge = BridgePath(self.robot_id, self.model)
         self.stalls = 0
         self.stalls_people = 0
         self._stalled = False
@@ -71,39 +72,16 @@ class LockstepRun:
     @property
     def t_ns(self) -> int:
         """Sim time in ns."""
-        return int(round(self.sim.t_s * 1e9))
+        return stamp_ns(self.sim.t_s)
 
     def tick(self) -> list:
         """Advance 100 ms: feed the SIPs and the true pose, step the core, apply its command; its events."""
         sim, rid = self.sim, self.robot_id
         sim.step(DT_S)
-        for snap in sim.snapshots_since(rid, self._seq):
-            self._seq = snap.seq
-            stamp = int(round(snap.t_s * 1e9))
-            self.core.on_odom(
-                Odometry(
-                    stamp_ns=stamp,
-                    robot_id=rid,
-                    x_m=snap.odom_x_m,
-                    y_m=snap.odom_y_m,
-                    theta_rad=snap.odom_theta_rad,
-                    v_mps=(snap.left_mps + snap.right_mps) / 2,
-                    omega_radps=snap.omega_radps,
-                    left_stall=snap.left_stall,
-                    right_stall=snap.right_stall,
-                    motors_enabled=snap.motors_enabled,
-                    estop_pressed=snap.estop_pressed,
-                )
-            )
-            if snap.sonar:
-                self.core.on_sonar(
-                    Sonar(
-                        stamp_ns=stamp,
-                        robot_id=rid,
-                        ranges_m={s.index: max(0.0, s.range_m) for s in snap.sonar},
-                        max_range_m=self.model.sonar_max_range_m,
-                    )
-                )
+        for odom, sonar in self.bridge.messages(sim):
+            self.core.on_odom(odom)
+            if sonar is not None:
+                self.core.on_sonar(sonar)
         x, y, th = sim.true_pose(rid)
         self.trajectory.append((x, y))
         self.core.on_pose(
@@ -120,7 +98,7 @@ class LockstepRun:
                 n_particles=0,
             )
         )
-        if self.table_oracle is not None and self._seq % 10 == 0:
+        if self.table_oracle is not None and self.bridge.seq % 10 == 0:
             # Stand-in for the mapping store's answers to the navigator's ground->pixel probes: a visited
             # point is answered when some camera truly sees it (a store that learned from that visit).
             for xy in self.core.table_probes(20):

@@ -19,6 +19,7 @@ from schemas.messages import (
     LookupRequest,
     Odometry,
     PoseEstimate,
+    Sonar,
     Target,
 )
 from schemas.prior_map import PriorMap
@@ -50,6 +51,35 @@ def stamp_ns(t_s: float) -> int:
     return EPOCH_NS + int(round(t_s * 1e9))
 
 
+class BridgePath:
+    """The bridge's protocol path for one simulated robot: the simulator's SIP bytes through the bridge's own
+    packet parser, SIP decoder and odometry integrator, out as the Odometry and Sonar messages it publishes."""
+
+    def __init__(self, robot_id: str, model: RobotModel) -> None:
+        self.robot_id = robot_id
+        self.model = model
+        self.parser = PacketParser()
+        self.decoder = SipDecoder(model)
+        self.integrator = OdometryIntegrator(model)
+        self.seq = -1
+
+    def skip_to_now(self, sim: Simulation) -> None:
+        """Forget the SIPs sent so far (start listening now)."""
+        self.seq = max((snap.seq for snap in sim.snapshots_since(self.robot_id, self.seq)), default=self.seq)
+
+    def messages(self, sim: Simulation) -> list[tuple[Odometry, Sonar | None]]:
+        """(odometry, sonar or None) for each SIP the robot sent since the last call, in order."""
+        out: list[tuple[Odometry, Sonar | None]] = []
+        for snap in sim.snapshots_since(self.robot_id, self.seq):
+            self.seq = snap.seq
+            stamp = stamp_ns(snap.t_s)
+            for packet in self.parser.feed(_sip_bytes(self.model, snap), stamp):
+                sip = self.decoder.decode(packet.data)
+                odom = odometry_message(self.robot_id, stamp, self.integrator.update(sip), sip)
+                out.append((odom, sonar_message(self.robot_id, stamp, sip, self.model.sonar_max_range_m)))
+        return out
+
+
 class RobotStack:
     """One robot: bridge protocol path, localizer and navigator."""
 
@@ -65,9 +95,7 @@ class RobotStack:
     ) -> None:
         self.robot_id = robot_id
         self.model: RobotModel = robot_model(model_name)
-        self.parser = PacketParser()
-        self.decoder = SipDecoder(self.model)
-        self.integrator = OdometryIntegrator(self.model)
+        self.bridge = BridgePath(robot_id, self.model)
         self.limits = velocity_limits(self.model, 1.0, math.radians(100))  # the bridge's default limits
         self.localizer = Localizer(
             prior_map, self.model, profile_config(profile), robot_id, seed=seed, cache_dir=cache_dir
@@ -77,7 +105,6 @@ class RobotStack:
             self.model,
             NavigatorConfig(robot_id=robot_id, wander=wander, seed=seed),  # type: ignore[arg-type]
         )
-        self.seq = -1
         self.last_pose: PoseEstimate | None = None
         self.last_odom: Odometry | None = None
         self.events: list[NavEvent] = []
@@ -87,28 +114,21 @@ class RobotStack:
         """Take the robot's new SIPs through the protocol path into the localizer and navigator; returns
         the odometry and pose messages the bus would carry (in order)."""
         out: list[Odometry | PoseEstimate] = []
-        for snap in sim.snapshots_since(self.robot_id, self.seq):
-            self.seq = snap.seq
-            stamp = stamp_ns(snap.t_s)
-            for packet in self.parser.feed(_sip_bytes(self.model, snap), stamp):
-                sip = self.decoder.decode(packet.data)
-                pose = self.integrator.update(sip)
-                odom = odometry_message(self.robot_id, stamp, pose, sip)
-                self.last_odom = odom
-                out.append(odom)
-                self.localizer.on_odometry(odom)
-                self.navigator.on_odom(odom)
-                sonar = sonar_message(self.robot_id, stamp, sip, self.model.sonar_max_range_m)
-                if sonar is None:
-                    continue
-                self.navigator.on_sonar(sonar)
-                estimate, _notices = self.localizer.on_sonar(sonar)
-                if estimate is not None:
-                    self.last_pose = estimate
-                    self.navigator.on_pose(estimate)
-                    if estimate.converged and self.converged_at_s is None:
-                        self.converged_at_s = snap.t_s
-                    out.append(estimate)
+        for odom, sonar in self.bridge.messages(sim):
+            self.last_odom = odom
+            out.append(odom)
+            self.localizer.on_odometry(odom)
+            self.navigator.on_odom(odom)
+            if sonar is None:
+                continue
+            self.navigator.on_sonar(sonar)
+            estimate, _notices = self.localizer.on_sonar(sonar)
+            if estimate is not None:
+                self.last_pose = estimate
+                self.navigator.on_pose(estimate)
+                if estimate.converged and self.converged_at_s is None:
+                    self.converged_at_s = (estimate.stamp_ns - EPOCH_NS) / 1e9
+                out.append(estimate)
         return out
 
     def act(self, sim: Simulation, t_s: float) -> StepResult:
