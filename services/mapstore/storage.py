@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import sqlite3
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Literal
 
@@ -147,7 +147,7 @@ class SampleStore:
             cur.execute("ROLLBACK")
             raise
         first = last - len(rows) + 1
-        return [_with_id(r, first + i) for i, r in enumerate(rows)]
+        return [replace(r, sample_id=first + i) for i, r in enumerate(rows)]
 
     def set_camera(self, cam_id: str, width: int, height: int) -> None:
         """Record a camera's image size (committed at once)."""
@@ -199,23 +199,3 @@ class SampleStore:
             args = (cam_id,)
         sql += " ORDER BY id LIMIT ?"
         return [SampleRow(*r) for r in self._db.execute(sql, (*args, limit))]
-
-
-def _with_id(r: SampleRow, sample_id: int) -> SampleRow:
-    return SampleRow(
-        r.cam_id,
-        r.robot_id,
-        r.u,
-        r.v,
-        r.robot_x,
-        r.robot_y,
-        r.robot_theta,
-        r.radius_m,
-        r.ground_x,
-        r.ground_y,
-        r.stamp_ns,
-        r.pose_stamp_ns,
-        r.pose_confidence,
-        r.blob_confidence,
-        sample_id,
-    )
