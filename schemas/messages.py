@@ -131,7 +131,10 @@ class Detections(Message):
     model_state: Literal["learning", "ready"]
     foreground_frac: float = Field(ge=0, le=1)
     blobs: tuple[Blob, ...] = ()
-    robot: RobotSighting | None = None
+    robot: RobotSighting | None = Field(default=None, description="the most confident sighting (of `robots`)")
+    robots: tuple[RobotSighting, ...] = Field(
+        default=(), description="one sighting per robot found in this frame (several robots can be in view)"
+    )
 
 
 class DetectorCommand(Message):

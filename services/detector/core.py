@@ -122,16 +122,24 @@ class DetectorCore:
             )
             for b, t in zip(feats, tracks, strict=True)
         )
-        robot = None
-        if picks:
-            best = max(picks, key=lambda p: p.confidence)
-            contact = next(
-                b.contact for b, t in zip(feats, tracks, strict=True) if t.track_id == best.track_id
+        contacts = {t.track_id: b.contact for b, t in zip(feats, tracks, strict=True)}
+        # One sighting per robot, most confident first; a blob claimed by two robots goes to the surer one.
+        distinct, claimed = [], set()
+        for p in sorted(picks, key=lambda p: -p.confidence):
+            if p.track_id not in claimed:
+                claimed.add(p.track_id)
+                distinct.append(p)
+        sightings = tuple(
+            RobotSighting(
+                track_id=p.track_id,
+                robot_id=p.robot_id,
+                contact=contacts[p.track_id],
+                confidence=p.confidence,
+                confident=p.confident,
             )
-            robot = RobotSighting(
-                track_id=best.track_id, robot_id=best.robot_id, contact=contact,
-                confidence=best.confidence, confident=best.confident,
-            )  # fmt: skip
+            for p in distinct
+        )
+        robot = sightings[0] if sightings else None
         self.background.protect_boxes = [
             b.bbox
             for b, t in zip(feats, tracks, strict=True)
@@ -140,6 +148,6 @@ class DetectorCore:
         det = Detections(
             stamp_ns=stamp_ns, cam_id=self.cfg.cam_id, frame_seq=frame_seq, width=w, height=h,
             model_state="ready", foreground_frac=frac,
-            blobs=blobs, robot=robot,
+            blobs=blobs, robot=robot, robots=sightings,
         )  # fmt: skip
         return FrameResult(det, mask, targets)

@@ -122,11 +122,22 @@ class Pairer:
         return out
 
     def on_detections(self, det: Detections) -> list[Candidate]:
-        """Take one frame's detections; returns a candidate now, or none (waiting, no sighting, rejected)."""
-        s = det.robot
-        if s is None:
+        """Take one frame's detections: a candidate per robot sighting that can be paired now (others wait
+        for later odometry or a pose, or are rejected)."""
+        sightings = det.robots or ((det.robot,) if det.robot is not None else ())
+        if not sightings:
             self.no_sighting += 1
             return []
+        if len(sightings) == 1 and sightings[0] == det.robot:
+            return self._on_sighting(det)
+        out: list[Candidate] = []
+        for s in sightings:  # one single-sighting view of the frame per robot
+            out.extend(self._on_sighting(det.model_copy(update={"robot": s, "robots": (s,)})))
+        return out
+
+    def _on_sighting(self, det: Detections) -> list[Candidate]:
+        s = det.robot
+        assert s is not None
         if not s.confident:
             self._reject("blob_not_confident")
             return []

@@ -314,14 +314,17 @@ class Mission:
         for rid, label in self._robot_label.items():
             if np.count_nonzero(labels == label) < 150:
                 continue
-            right = det.robot is not None and nearest_label_pixel(labels, label, det.robot.contact) <= 4.0
+            sightings = det.robots or ((det.robot,) if det.robot is not None else ())
+            right = any(
+                s.robot_id in (rid, None) and nearest_label_pixel(labels, label, s.contact) <= 4.0
+                for s in sightings
+            )
             person = bool(np.count_nonzero(labels >= 100) >= 150)
             self.truth.picks[cam_id][0] += 1
             self.truth.picks[cam_id][1] += int(right)
             if person:
                 self.truth.picks_with_person[cam_id][0] += 1
                 self.truth.picks_with_person[cam_id][1] += int(right)
-            _ = rid
 
 
 _FINAL = {

@@ -209,3 +209,19 @@ def test_sightings_pair_whichever_stream_arrives_first(tmp_path, first):
     assert ms.accepted == len(dets)
     assert not ms.rejections()
     ms.store.close()
+
+
+def test_each_robot_seen_in_one_frame_gives_its_own_sample(store):
+    r1 = RobotSighting(track_id=1, robot_id="r1", contact=(300.0, 400.0), confidence=0.9, confident=True)
+    r2 = RobotSighting(track_id=2, robot_id="r2", contact=(100.0, 200.0), confidence=0.7, confident=True)
+    frame = det(25 * MS).model_copy(update={"robot": r1, "robots": (r1, r2)})
+    out = store.ingest(
+        [
+            pose(0, x=1.0, robot="r1"),
+            pose(0, x=5.0, robot="r2"),
+            frame,
+            pose(50 * MS, x=1.0, robot="r1"),
+            pose(50 * MS, x=5.0, robot="r2"),
+        ]
+    )
+    assert sorted((s.robot_id, s.u, s.robot_x) for s in out) == [("r1", 300.0, 1.0), ("r2", 100.0, 5.0)]

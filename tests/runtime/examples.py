@@ -32,6 +32,14 @@ def example_messages() -> list[m.Message]:
             robot=m.RobotSighting(
                 track_id=3, robot_id="r1", contact=(25.0, 59.0), confidence=0.9, confident=True
             ),
+            robots=(
+                m.RobotSighting(
+                    track_id=3, robot_id="r1", contact=(25.0, 59.0), confidence=0.9, confident=True
+                ),
+                m.RobotSighting(
+                    track_id=5, robot_id="r2", contact=(80.0, 40.0), confidence=0.6, confident=True
+                ),
+            ),
         ),
         m.DetectorCommand(stamp_ns=STAMP, cam_id="cam0", action="relearn"),
         m.Odometry(
