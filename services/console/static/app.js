@@ -77,15 +77,18 @@ function drawCamera(cam) {
   const det = info.detections;
   if (det) {
     for (const b of det.blobs) {
-      const isRobot = det.robot && det.robot.track_id === b.track_id;
+      const sightings = det.robots && det.robots.length ? det.robots : det.robot ? [det.robot] : [];
+      const seen = sightings.find((s) => s.track_id === b.track_id);
+      const isRobot = Boolean(seen);
       if (isRobot ? !overlays.robot : !overlays.blobs) continue;
-      ctx.strokeStyle = isRobot ? (det.robot.confident ? "#7bd88f" : "#ffcc66") : "#ff8a80";
+      ctx.strokeStyle = isRobot ? (seen.confident ? "#7bd88f" : "#ffcc66") : "#ff8a80";
       ctx.lineWidth = 2;
       ctx.strokeRect(b.bbox[0] * sx, b.bbox[1] * sy, b.bbox[2] * sx, b.bbox[3] * sy);
       const [cx, cy] = px(b.contact[0], b.contact[1]);
       ctx.fillStyle = ctx.strokeStyle;
       ctx.beginPath(); ctx.arc(cx, cy, 3, 0, 2 * Math.PI); ctx.fill();
-      ctx.fillText(isRobot ? `robot ${(det.robot.confidence * 100).toFixed(0)}%` : `#${b.track_id}`, b.bbox[0] * sx, b.bbox[1] * sy - 3);
+      const label = isRobot ? `${seen.robot_id || "robot"} ${(seen.confidence * 100).toFixed(0)}%` : `#${b.track_id}`;
+      ctx.fillText(label, b.bbox[0] * sx, b.bbox[1] * sy - 3);
     }
   }
   if (overlays.estimate) {
