@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -48,3 +49,28 @@ def child_env(endpoint: str, extra: dict[str, str] | None = None) -> dict[str, s
 def intercept_argv(*args: str) -> list[str]:
     """argv that runs `intercept ARGS` with this interpreter, from the repo."""
     return [sys.executable, "-m", "services.cli", *args]
+
+
+class Inbox:
+    """Messages a subscription delivered (on zenoh's thread), kept for the test to read: pass it as a handler."""
+
+    def __init__(self) -> None:
+        self.items: list = []
+        self.lock = threading.Lock()
+
+    def __call__(self, msg: object, _key: str) -> None:
+        with self.lock:
+            self.items.append(msg)
+
+    def all(self) -> list:
+        """A copy of everything received so far."""
+        with self.lock:
+            return list(self.items)
+
+    def has(self, predicate: Callable[[object], bool]) -> bool:
+        """Whether any message received so far satisfies `predicate`."""
+        return any(predicate(m) for m in self.all())
+
+    def __len__(self) -> int:
+        with self.lock:
+            return len(self.items)

@@ -1,27 +1,14 @@
-"""An independent reference encoder for the tests, written from shared/reference/arcos-protocol.md."""
+"""An independent reference encoder for the tests, written from shared/reference/arcos-protocol.md.
+
+Framing and checksum are the simulator tests' reference client's (also independent of `sim` and `services`)."""
 
 from __future__ import annotations
 
 import struct
 
+from tests.sim.arcos_client import pkt
 
-def ref_checksum(body: bytes) -> int:
-    """§1: add big-endian 16-bit words; XOR an odd trailing byte into the low byte."""
-    c, i, n = 0, 0, len(body)
-    while n > 1:
-        c = (c + ((body[i] << 8) | body[i + 1])) & 0xFFFF
-        i += 2
-        n -= 2
-    if n == 1:
-        c ^= body[i]
-    return c
-
-
-def ref_packet(ptype: int, data: bytes = b"") -> bytes:
-    """§1 framing: FA FB count type data ck_hi ck_lo."""
-    body = bytes((ptype,)) + data
-    c = ref_checksum(body)
-    return b"\xfa\xfb" + bytes((len(body) + 2,)) + body + bytes((c >> 8, c & 0xFF))
+ref_packet = pkt  # §1 framing: FA FB count type data ck_hi ck_lo
 
 
 def ref_sip(

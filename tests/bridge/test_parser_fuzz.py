@@ -11,7 +11,8 @@ from schemas.messages import Odometry, Sonar
 from schemas.robot_model import robot_model
 from services.bridge import arcos, core
 from services.bridge.sip import SipError, parse_sip
-from tests.bridge.arcos_ref import ref_checksum, ref_packet, ref_sip
+from tests.bridge.arcos_ref import ref_packet, ref_sip
+from tests.sim.arcos_client import ref_checksum
 
 N_STREAMS = 3000
 

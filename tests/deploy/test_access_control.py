@@ -3,31 +3,14 @@ authorized subscriber, and what is allowed does (so each test can fail)."""
 
 from __future__ import annotations
 
-import threading
 import time
 
 from schemas.messages import CameraFrame, EStop, Target, VelocityCommand
 from services.runtime import Bus
 from tests.deploy.conftest import send, send_both_ways
-from tests.support import wait_for
+from tests.support import Inbox, wait_for
 
 QUIET_S = 0.4
-
-
-class Inbox:
-    """Messages received on a subscription, by a tag carried in the message."""
-
-    def __init__(self) -> None:
-        self.items: list = []
-        self.lock = threading.Lock()
-
-    def __call__(self, message, _key: str) -> None:
-        with self.lock:
-            self.items.append(message)
-
-    def has(self, predicate) -> bool:
-        with self.lock:
-            return any(predicate(m) for m in self.items)
 
 
 def _cmd(tag: float) -> VelocityCommand:

@@ -2,28 +2,13 @@
 
 from __future__ import annotations
 
-import threading
 import time
 
 from schemas.messages import Event, EventKind, ParticleCloud, PoseEstimate
 from schemas.prior_map import save_prior_map
 from schemas.robot_model import robot_model
 from tests.localizer.synthetic import ROOM, SyntheticRobot
-from tests.support import wait_for
-
-
-class Collector:
-    def __init__(self) -> None:
-        self.items: list = []
-        self.lock = threading.Lock()
-
-    def __call__(self, msg: object, _key: str) -> None:
-        with self.lock:
-            self.items.append(msg)
-
-    def all(self) -> list:
-        with self.lock:
-            return list(self.items)
+from tests.support import Inbox, wait_for
 
 
 def test_localizer_service_publishes_poses_clouds_and_a_localization_event(bus, start_service, tmp_path):
@@ -42,7 +27,7 @@ def test_localizer_service_publishes_poses_clouds_and_a_localization_event(bus, 
             "sonar_cycle_s": None,
         },
     }
-    poses, clouds, events = Collector(), Collector(), Collector()
+    poses, clouds, events = Inbox(), Inbox(), Inbox()
     bus.subscribe(bus.keys.pose("r1"), PoseEstimate, poses)
     bus.subscribe(bus.keys.particles("r1"), ParticleCloud, clouds)
     bus.subscribe(bus.keys.event(EventKind.LOCALIZATION_OK.value), Event, events)

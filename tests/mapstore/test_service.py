@@ -10,23 +10,7 @@ import numpy as np
 from schemas.messages import CorrespondenceSample, Coverage, Detections, Health, LookupReply, LookupRequest
 from services.mapstore import synthetic
 from services.mapstore.storage import SampleStore
-from tests.support import wait_for
-
-
-class Collector:
-    """Thread-safe list of received messages."""
-
-    def __init__(self) -> None:
-        self.items: list = []
-        self.lock = threading.Lock()
-
-    def __call__(self, msg, _key: str) -> None:
-        with self.lock:
-            self.items.append(msg)
-
-    def snapshot(self) -> list:
-        with self.lock:
-            return list(self.items)
+from tests.support import Inbox, wait_for
 
 
 def _publish(bus, msgs, pace_every: int = 200) -> None:
@@ -55,7 +39,7 @@ def _config(tmp_path):
 def test_service_acknowledges_stored_samples_answers_lookups_and_publishes_coverage(
     start_service, bus, tmp_path
 ):
-    samples, coverage, health = Collector(), Collector(), Collector()
+    samples, coverage, health = Inbox(), Inbox(), Inbox()
     bus.subscribe(bus.keys.sample("*"), CorrespondenceSample, samples)
     bus.subscribe(bus.keys.coverage("*"), Coverage, coverage)
     bus.subscribe(bus.keys.health("mapstore", "main"), Health, health)
@@ -67,15 +51,13 @@ def test_service_acknowledges_stored_samples_answers_lookups_and_publishes_cover
     n_det = sum(isinstance(m, Detections) for m in msgs)
     unsure = msgs[1].model_copy(update={"robot": msgs[1].robot.model_copy(update={"confident": False})})
     _publish(bus, [*msgs, unsure])
-    wait_for(lambda: len(samples.snapshot()) >= n_det, 60.0, f"{n_det} acknowledged samples")
-    got = samples.snapshot()
+    wait_for(lambda: len(samples.all()) >= n_det, 60.0, f"{n_det} acknowledged samples")
+    got = samples.all()
     assert len({s.sample_id for s in got}) == len(got) == n_det
     store = SampleStore(cfg["db_path"])  # a second reader while the service writes (WAL)
     assert store.count("cam0") == n_det
     store.close()
-    wait_for(
-        lambda: any(c.samples == n_det and c.covered_frac > 0 for c in coverage.snapshot()), 60.0, "coverage"
-    )
+    wait_for(lambda: any(c.samples == n_det and c.covered_frac > 0 for c in coverage.all()), 60.0, "coverage")
 
     # Floor pixels between the robot's sampled ones (not on them), with the truth they see.
     uv = np.array([s.pixel for s in got[::30]]) + [3.0, 2.0]
@@ -95,14 +77,14 @@ def test_service_acknowledges_stored_samples_answers_lookups_and_publishes_cover
     (reply,) = bus.get(bus.keys.lookup("nocam"), req, LookupReply, timeout_s=2.0)
     assert not reply.known and reply.point is None and reply.reason
     wait_for(
-        lambda: any(h.drop_reasons.get("blob_not_confident", 0) >= 1 for h in health.snapshot()),
+        lambda: any(h.drop_reasons.get("blob_not_confident", 0) >= 1 for h in health.all()),
         30.0,
         "the unconfident sighting counted in health",
     )
 
 
 def test_service_killed_with_sigkill_keeps_every_acknowledged_sample(start_service, bus, tmp_path):
-    samples = Collector()
+    samples = Inbox()
     bus.subscribe(bus.keys.sample("*"), CorrespondenceSample, samples)
     cfg = _config(tmp_path)
     sp = start_service("mapstore", "main", config=cfg)
@@ -110,10 +92,10 @@ def test_service_killed_with_sigkill_keeps_every_acknowledged_sample(start_servi
     msgs, _ = synthetic.feed(synthetic.demo_camera(), n=3000, seed=8)
     feeder = threading.Thread(target=_publish, args=(bus, msgs, 20), daemon=True)
     feeder.start()
-    wait_for(lambda: len(samples.snapshot()) >= 300, 30.0, "300 acknowledged samples")
+    wait_for(lambda: len(samples.all()) >= 300, 30.0, "300 acknowledged samples")
     sp.kill()  # SIGKILL, mid-stream
     time.sleep(0.3)  # let acknowledgements already on the wire arrive
-    acked = {s.sample_id: s for s in samples.snapshot()}
+    acked = {s.sample_id: s for s in samples.all()}
     feeder.join(timeout=60)
     store = SampleStore(cfg["db_path"])
     stored = {r.sample_id: r for r in store.rows(limit=10**6)}
@@ -123,7 +105,7 @@ def test_service_killed_with_sigkill_keeps_every_acknowledged_sample(start_servi
         assert sid in stored
         assert (stored[sid].u, stored[sid].v) == s.pixel
     # Restarted on the same file, the service reloads all of them.
-    again = Collector()
+    again = Inbox()
     bus.subscribe(bus.keys.coverage("*"), Coverage, again)
     start_service("mapstore", "main", config=cfg)
-    wait_for(lambda: any(c.samples == len(stored) for c in again.snapshot()), 60.0, "reloaded coverage")
+    wait_for(lambda: any(c.samples == len(stored) for c in again.all()), 60.0, "reloaded coverage")

@@ -25,21 +25,7 @@ from services.runtime import Bus
 from services.runtime.bus import decode, reply
 from tests.navigator.kinematic import ROOMS, KinematicRobot
 from tests.navigator.test_fsm import ROBOT
-from tests.support import wait_for
-
-
-class Inbox:
-    def __init__(self) -> None:
-        self.items: list = []
-        self.lock = threading.Lock()
-
-    def __call__(self, msg: object, _key: str) -> None:
-        with self.lock:
-            self.items.append(msg)
-
-    def all(self) -> list:
-        with self.lock:
-            return list(self.items)
+from tests.support import Inbox, wait_for
 
 
 def _table(bus: Bus) -> zenoh.Queryable:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import random
-import threading
 import time
 
 import pytest
@@ -13,30 +12,16 @@ import zenoh
 from schemas.messages import CameraFrame, Health, Odometry, VelocityCommand
 from services.runtime import Bus
 from services.runtime.settings import ServiceSettings
-from tests.support import wait_for
+from tests.support import Inbox, wait_for
 
 RELAY = "tests.runtime.relay_adapter"
-
-
-class _Collector:
-    def __init__(self) -> None:
-        self.items: list = []
-        self.lock = threading.Lock()
-
-    def __call__(self, msg, _key: str) -> None:
-        with self.lock:
-            self.items.append(msg)
-
-    def __len__(self) -> int:
-        with self.lock:
-            return len(self.items)
 
 
 def _cmd(v: float = 0.1) -> VelocityCommand:
     return VelocityCommand(stamp_ns=time.time_ns(), robot_id="relay-in", v_mps=v, omega_radps=0.0)
 
 
-def _relay_is_serving(bus: Bus, out: _Collector, v: float) -> bool:
+def _relay_is_serving(bus: Bus, out: Inbox, v: float) -> bool:
     bus.put(bus.keys.cmd_vel("relay-in"), _cmd(v), kind="command")
     with out.lock:
         return any(abs(m.v_mps - v) < 1e-9 for m in out.items)
@@ -52,9 +37,9 @@ def _latest_health(bus: Bus, service: str, instance: str, timeout_s: float = 6.0
 
 def test_malformed_payloads_are_dropped_and_counted_while_the_service_keeps_serving(bus, start_service):
     start_service(RELAY, "a")
-    out = _Collector()
+    out = Inbox()
     bus.subscribe(bus.keys.cmd_vel("relay-out"), VelocityCommand, out)
-    frames = _Collector()
+    frames = Inbox()
     bus.subscribe(bus.keys.frame("relay-out"), CameraFrame, frames)
     wait_for(lambda: _relay_is_serving(bus, out, 0.1), 10.0, "the relay to serve")
 
@@ -92,7 +77,7 @@ def test_malformed_payloads_are_dropped_and_counted_while_the_service_keeps_serv
 
 
 def test_publisher_and_subscriber_resume_within_5_s_after_a_router_restart(router, bus):
-    got = _Collector()
+    got = Inbox()
     with Bus(bus.config) as sub_bus:
         sub_bus.subscribe(sub_bus.keys.cmd_vel("r"), VelocityCommand, got)
         pub = bus.publisher(bus.keys.cmd_vel("r"), VelocityCommand)
