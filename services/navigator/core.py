@@ -169,6 +169,7 @@ class NavigatorCore:
         self._wander_progress_ns = 0
         self.ever_visited = np.zeros_like(self.memory.visits, dtype=bool)
         self.stall_count = 0
+        self.yielding = False  # the last step held the robot still for something approaching
 
     # ------------------------------------------------------------------------------------------ inputs
 
@@ -366,7 +367,7 @@ class NavigatorCore:
             self.estop_engaged or self.estop_button, self._goal is not None, self.localized, wander_on, fresh
         )
         path: list[tuple[float, float]] = []
-        avoiding = False
+        avoiding = self.yielding = False
         if behaviour in (NavMode.ESTOP, NavMode.IDLE) or self.pose is None:
             self.limiter.reset(now)
             v, w = 0.0, 0.0
@@ -396,6 +397,7 @@ class NavigatorCore:
             self._track_blocked(now, result.blocked and v > 0.05)
             v, w = result.v_mps, result.omega_radps
             v, yielding = self._yield(now, v)
+            self.yielding = yielding
             avoiding = avoiding or yielding
             if now < self._backoff_until_ns:
                 # After a stall: ease away from a mapped wall we touched; otherwise hold still (what hit us

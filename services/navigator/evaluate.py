@@ -56,6 +56,7 @@ class LockstepRun:
         self.stalls_people = 0
         self._stalled = False
         self.trajectory: list[tuple[float, float]] = []
+        self.motion: list[tuple[float, float, bool]] = []  # per tick: true v m/s, omega rad/s, yielding
         self.table_oracle = None  # ground points (N, 2) -> answered (N,) bool, for table probes
 
     def use_true_visibility_for_table_probes(self) -> None:
@@ -106,6 +107,8 @@ class LockstepRun:
                 self.core.on_table_answer(xy, bool(self.table_oracle(np.asarray([xy]))[0]))
         result = self.core.step(self.t_ns)
         sim.set_command(rid, result.command.v_mps, result.command.omega_radps)
+        body = sim.robot(rid)
+        self.motion.append((body.v_mps, body.omega_radps, self.core.yielding))
         stalled = sim.robot(rid).stalled
         if stalled and not self._stalled:
             self.stalls += 1
@@ -270,6 +273,28 @@ def covered_mask(
     return (dist <= radius_m).reshape(shape)
 
 
+def time_profile(motion: list[tuple[float, float, bool]], dt_s: float = DT_S) -> dict:
+    """Where the time went, from the true body velocities per tick: driving (|v| ≥ 0.05 m/s), turning in
+    place (slower, |ω| ≥ 0.1 rad/s), standing (the rest; `standing_yield_frac`: while the core yielded);
+    the distance driven and the mean speed."""
+    if not motion:
+        return {}
+    m = np.asarray(motion, dtype=np.float64)
+    v, w, y = np.abs(m[:, 0]), np.abs(m[:, 1]), m[:, 2] > 0
+    driving = v >= 0.05
+    turning = ~driving & (w >= 0.1)
+    standing = ~driving & ~turning
+    n = len(m)
+    return {
+        "driving_frac": round(float(driving.sum() / n), 3),
+        "turning_in_place_frac": round(float(turning.sum() / n), 3),
+        "standing_frac": round(float(standing.sum() / n), 3),
+        "standing_yield_frac": round(float((standing & y).sum() / n), 3),
+        "distance_m": round(float(v.sum() * dt_s), 1),
+        "mean_speed_mps": round(float(v.mean()), 3),
+    }
+
+
 def eval_coverage(world: str, minutes: float, seed: int, config: NavigatorConfig) -> dict:
     """Visible-floor coverage after `minutes` of exploration, and of a random walk from the same start."""
     out: dict = {"coverage_world": world, "coverage_minutes": minutes}
@@ -285,6 +310,7 @@ def eval_coverage(world: str, minutes: float, seed: int, config: NavigatorConfig
         out[name] = round(float((cov & target).sum() / max(1, target.sum())), 4)
         out[name + "_at_margin"] = round(float((cov & at_margin).sum() / max(1, at_margin.sum())), 4)
         out[f"{'coverage' if mode == 'explore' else 'random_walk'}_stall_events"] = run.stalls
+        out[f"{'coverage' if mode == 'explore' else 'random_walk'}_time_profile"] = time_profile(run.motion)
     out["visible_floor_m2"] = round(float(target.sum()) * 0.01, 2)
     out["visible_floor_at_margin_m2"] = round(float(at_margin.sum()) * 0.01, 2)
     return out
