@@ -583,9 +583,12 @@ def bench_render(world: World, cam_index: int = 0, frames: int = 90) -> dict[str
 
     Returns render_ms_median, render_ms_p90 (wall clock), render_cpu_ms_median (this process's CPU time:
     what the frame costs when other processes compete for the cores), encode_ms_median, precompute_s,
-    width, height.
+    width, height. The people are a `Simulation`'s of the world (they wait for its robots, which stand at
+    their starts), stepped to each frame's time.
     """
-    from sim.people import people_positions
+    from sim.simulation import Simulation
+
+    sim = Simulation(world)
 
     spec = world.cameras[cam_index]
     t0 = time.perf_counter()
@@ -601,9 +604,10 @@ def bench_render(world: World, cam_index: int = 0, frames: int = 90) -> dict[str
             )
             for r, m in zip(world.robots, models, strict=True)
         ]
-        people = people_positions(world, t_s)
+        sim.step(max(0.0, t_s - sim.t_s))
+        people: dict[str, tuple[float, float]] = sim.people()
         for p in world.people:  # keep everyone on stage: a walking person is part of the load measured
-            if people[p.name] is None:
+            if p.name not in people:
                 people[p.name] = tuple(np.mean(p.path, axis=0))
         a, a_cpu = time.perf_counter(), time.process_time()
         frame = renderer.render(t_s, bodies, people)

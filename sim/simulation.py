@@ -18,6 +18,7 @@ import numpy as np
 
 from schemas.robot_model import robot_model
 from sim.geometry import Scene, world_segments
+from sim.people import Pedestrians
 from sim.robot import SimRobot
 from sim.world import World, load_world
 
@@ -53,10 +54,9 @@ class Simulation:
         self._renderers: dict[str, Any] = {}
         self._renderers_lock = threading.Lock()
         self._renderer_locks: dict[str, threading.Lock] = {}
-        self._people_fn = _people_positions_fn()
+        self.pedestrians = Pedestrians(self.world, self.scene.clearance_m)
         self._people_radius = {p.name: p.radius_m for p in self.world.people}
-        self._keyframes: tuple[tuple[float, dict], tuple[float, dict]] = ((-1.0, {}), (-1.0, {}))
-        self._people: dict[str, tuple[float, float]] = self._people_at(0.0)
+        self._people: dict[str, tuple[float, float]] = self.pedestrians.positions()
 
     # ---------------------------------------------------------------------------------------- clock
     @property
@@ -79,9 +79,9 @@ class Simulation:
     def _physics_step(self) -> None:
         t = self.t_s
         dt = self.physics_dt_s
-        self._people = self._people_at(t + dt)
-        circles = self.people_circles()
         robots = list(self.robots.values())
+        self._people = self._people_at((self._steps + 1) * dt, robots)
+        circles = self.people_circles()
         for robot in robots:
             others = [
                 (o.x_m, o.y_m, o.model.radius_m) for o in robots if o is not robot
@@ -93,37 +93,14 @@ class Simulation:
         self._steps += 1
 
     # ---------------------------------------------------------------------------------------- people
-    PEOPLE_KEYFRAME_S = 0.1
-
-    def _people_at(self, t_s: float) -> dict[str, tuple[float, float]]:
-        """People on stage at `t_s`: exact at 100 ms keyframes, linear in between (paths are polylines)."""
-        if self._people_fn is None or not self.world.people:
+    def _people_at(self, t_next_s: float, robots: list[SimRobot]) -> dict[str, tuple[float, float]]:
+        """Step the people to `t_next_s`: they walk their paths and wait for (or step round) the robot
+        bodies where these are now (see sim/people.py)."""
+        if not self.world.people:
             return {}
-        k = math.floor(t_s / self.PEOPLE_KEYFRAME_S + 1e-9)
-        t0, t1 = k * self.PEOPLE_KEYFRAME_S, (k + 1) * self.PEOPLE_KEYFRAME_S
-        if self._keyframes[0][0] != t0:
-            self._keyframes = (
-                (self._keyframe(t0), self._keyframe(t1))
-                if self._keyframes[1][0] != t0
-                else (self._keyframes[1], self._keyframe(t1))
-            )
-        (_, a), (_, b) = self._keyframes
-        f = (t_s - t0) / self.PEOPLE_KEYFRAME_S
-        if f < 1e-9:
-            return {n: p for n, p in a.items() if p is not None}
-        out = {}
-        for name, pa in a.items():
-            pb = b.get(name)
-            if pa is not None and pb is not None:
-                out[name] = (pa[0] + f * (pb[0] - pa[0]), pa[1] + f * (pb[1] - pa[1]))
-            elif pa is not None or pb is not None:  # entering or leaving the stage: ask for the exact time
-                exact = self._people_fn(self.world, t_s).get(name)
-                if exact is not None:
-                    out[name] = exact
-        return out
-
-    def _keyframe(self, t_s: float) -> tuple[float, dict[str, tuple[float, float] | None]]:
-        return t_s, self._people_fn(self.world, t_s)
+        bodies = np.asarray([(r.x_m, r.y_m, r.model.radius_m) for r in robots], dtype=np.float64)
+        self.pedestrians.step(t_next_s, self.physics_dt_s, bodies)
+        return self.pedestrians.positions()
 
     def people(self) -> dict[str, tuple[float, float]]:
         """People on stage now: name -> (x m, y m)."""
@@ -228,14 +205,6 @@ class Simulation:
         with self.lock:
             t, bodies, people = self.t_s, self.robot_bodies(), self.people()
         return self.renderer(cam_id).render(t, bodies, people)
-
-
-def _people_positions_fn() -> Any:
-    try:
-        from sim.people import people_positions
-    except ImportError:  # the camera/people part is not in this tree yet
-        return None
-    return people_positions
 
 
 class RealtimeRunner:

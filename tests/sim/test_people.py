@@ -1,4 +1,5 @@
-"""People walk their paths at their speed, back and forth or looping, off stage between passes."""
+"""The people's schedule: they walk their paths at their speed, back and forth or looping, off stage between
+passes (a pure function of t; sim/people.py `Pedestrians` adds waiting for robots, tests/sim/test_pedestrians.py)."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ import math
 
 import pytest
 
-from sim.people import pass_duration_s, people_positions, person_position
+from sim.people import pass_duration_s, people_positions, person_pose, person_position
 from sim.world import Person, World
 
 
@@ -67,3 +68,12 @@ def test_people_positions_covers_every_person_of_the_world() -> None:
     assert set(pos) == {"early", "late"}
     assert pos["late"] is None
     assert pos["early"] == pytest.approx((2.1, 1.0))
+
+
+def test_person_pose_heads_along_the_segment_walked_and_back_on_the_return_pass() -> None:
+    p = Person(name="a", path=L_PATH, speed_mps=1.0, start_s=0.0, pause_s=1.0)
+    assert person_pose(p, 2.0) == pytest.approx((3.0, 1.0, 0.0))
+    assert person_pose(p, 4.0) == pytest.approx((5.0, 1.0, math.pi / 2))  # at the corner: the next segment
+    assert person_pose(p, 8.0 + 1.0) == pytest.approx((5.0, 3.0, -math.pi / 2))  # walking back, south
+    assert abs(person_pose(p, 8.0 + 5.0)[2]) == pytest.approx(math.pi)  # then west
+    assert person_pose(p, 7.5) is None
