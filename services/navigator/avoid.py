@@ -235,7 +235,8 @@ def avoid(
     a = robot.trans_decel_mps2
     v_cap = _stopping_speed(max(0.0, gap - config.stop_gap_m), a, config.latency_s)
     if closing_mps > 0 and len(points_robot):
-        watch = watch_gap(points_robot, robot, config)
+        moving = points_robot if mapped is None or len(mapped) != len(points_robot) else points_robot[~mapped]
+        watch = watch_gap(moving, robot, config)  # what closes in is not a wall of the map
         room = max(0.0, watch - config.stop_gap_m)
         v_cap = min(v_cap, _stopping_speed(room, a, config.latency_s + closing_mps / a))
     blocked = gap < config.blocked_gap_m

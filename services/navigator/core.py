@@ -167,6 +167,8 @@ class NavigatorCore:
         self._wander_ns = 0
         self._wander_best = math.inf
         self._wander_progress_ns = 0
+        self._uturn_checked: tuple | None = None  # the lane run whose end was looked at for a U-turn
+        self._uturn_start: tuple[float, float] | None = None  # slow down to the arc's speed before here
         self.ever_visited = np.zeros_like(self.memory.visits, dtype=bool)
         self.stall_count = 0
         self.yielding = False  # the last step held the robot still for something approaching
@@ -381,7 +383,7 @@ class NavigatorCore:
             elif behaviour is NavMode.IDLE:
                 v, w = 0.0, 0.0
             front, front_mapped = self.sonar.points_mapped(now)
-            watched = watch_gap(front, self.robot, self.config.avoid)
+            watched = watch_gap(front[~front_mapped], self.robot, self.config.avoid)  # walls do not walk
             closing = self.sonar.closing_mps(watched, now, self.limiter.v_mps, self.limiter.omega_radps)
             result = avoid(
                 v,
@@ -582,12 +584,22 @@ class NavigatorCore:
         )
         if self._wander_path is None or need_met or reached or stale:
             self._choose_wander(now)
+        elif self._wander_cell is not None and self._wander_cell != self._uturn_checked:
+            self._try_uturn(now)
         if self._wander_path is None:
             v, w = self.random_walk.command(self.pose, gap, self.grid)
             return v, w, []
         path = self._wander_path
         follow, brake = self.explorer.pursuit(self._wander_cell, self.config.pursuit)
         v, w = pursue(self.pose, np.asarray(path), self.limits, follow, brake_at_end=brake)
+        if self._uturn_start is not None:
+            sx, sy = self._uturn_start
+            ahead = (sx - x) * math.cos(self.pose[2]) + (sy - y) * math.sin(self.pose[2])
+            if ahead < -0.3:
+                self._uturn_start = None  # into the new lane
+            else:
+                v_arc = self.config.explore.uturn_speed_mps
+                v = min(v, math.sqrt(v_arc**2 + 2.0 * self.limits.decel_mps2 * max(0.0, ahead)))
         remaining = remaining_m(path, self.pose[:2])
         if v == 0.0 and w != 0.0:
             self._wander_progress_ns = now  # turning in place toward the path is not being blocked
@@ -597,19 +609,57 @@ class NavigatorCore:
             self._mark_blocked(now)
         return v, w, path
 
-    def _choose_wander(self, now: int) -> None:
-        assert self.pose is not None
+    def _try_uturn(self, now: int) -> None:
+        """Near the end of the lane being swept, look once whether the next lane is a U-turn away."""
+        assert self.pose is not None and self._wander_cell is not None
+        cfg = self.config.explore
+        key = self._wander_cell
+        if not cfg.uturn or key[0] != "lane" or not self._wander_path:
+            return
+        ex, ey = self._wander_path[-1]
+        x, y, th = self.pose
+        if math.hypot(ex - x, ey - y) > cfg.uturn_peek_m:
+            return
+        self._uturn_checked = key
+        if math.cos(math.atan2(ey - y, ex - x) - th) < 0.9:
+            return  # not driving along the lane
+        turn = self.explorer.uturn(key, self.pose, now, self._grid_with_clutter())
+        if turn is None:
+            return
+        self._wander_cell, self._wander_path, self._uturn_start = turn
+        self._uturn_checked = self._wander_cell
         self._wander_ns = now
         self._wander_best, self._wander_progress_ns = math.inf, now
-        grid = self._grid_with_clutter()
-        choice = self.explorer.choose(self.pose, now, grid)
+
+    def _choose_wander(self, now: int) -> None:
+        assert self.pose is not None
+        self._uturn_start = None
+        self._wander_ns = now
+        self._wander_best, self._wander_progress_ns = math.inf, now
+        choice = self._choose_on_grids(now)
         if choice is None and self.memory.visits.any() and not self.memory.need().any():
             self.explorer.restart()  # everything swept: start another round
-            choice = self.explorer.choose(self.pose, now, grid)
+            choice = self._choose_on_grids(now)
         if choice is None:
             self._wander_cell, self._wander_path = None, None
             return
         self._wander_cell, self._wander_path = choice
+
+    def _choose_on_grids(self, now: int) -> tuple | None:
+        """The explorer's choice on the grid with all sonar clutter; when that leaves no lane (a person's
+        trail or a few stray echoes can shut a narrow passage), on the grid with only the clutter that stayed
+        put, then on the map alone; the first choice found when none of them leaves a lane."""
+        assert self.pose is not None
+        first = None
+        grids = [self._grid_with_clutter(), self._grid_with_clutter(persistent_only=True), self.grid]
+        for k, grid in enumerate(grids):
+            if k and grid is grids[k - 1]:
+                continue
+            choice = self.explorer.choose(self.pose, now, grid)
+            if choice is not None and choice[0][0] == "lane":
+                return choice
+            first = first or choice
+        return first
 
     def _away_from_contact(self) -> float:
         """-0.1 m/s when the nearest mapped wall is ahead of the robot, +0.1 when behind, 0 when none is

@@ -65,6 +65,10 @@ class SweepExplorer:
                 clearance,
                 0.25 * grid.resolution_m,
             )
+        self._face_distance: Callable[[np.ndarray], np.ndarray] | None = None
+        if prior_map is not None:
+            self._face_distance = lambda xy: face_distance_m(xy, prior_map, config.lane_wall_extra_m)
+        self.lane_clearance_m = clearance
         self.swept = np.zeros(len(self.samples), bool)
         self._beside = _beside(self.samples, self.piece, config.lane_spacing_m)
         self._xy: tuple[float, float] | None = None
@@ -166,6 +170,8 @@ class SweepExplorer:
         # ... and a strip with swept floor (or walls) on both sides is taken while the robot is near it.
         alone = np.array([neither[a : b + 1].mean() > 0.5 for a, b in runs] * 2)
         cost += cfg.lane_inner_cost_m * inner - cfg.lane_alone_bonus_m * alone
+        # A run of one sample is a lane's end left over: worth a trip only when little else is left nearby.
+        cost += cfg.lane_single_cost_m * (ends[:, 0] == ends[:, 1])
         if not np.isfinite(cost).any():
             return None
         k = int(np.argmin(cost))
@@ -185,6 +191,102 @@ class SweepExplorer:
             transit[0] = (pose[0], pose[1])
             path = [*transit, *lane]
         return ("lane", a, b), path
+
+    def uturn(
+        self, key: LaneKey, pose: tuple[float, float, float], stamp_ns: int, grid: OccupancyGrid | None = None
+    ) -> tuple[LaneKey, list[tuple[float, float]], tuple[float, float]] | None:
+        """Near the end of lane run `key`: when a run still to sweep on the neighbouring lane starts beside
+        this one's end, the other way, turn into it on an arc instead of stopping at the end and turning in
+        place (of two, the one with swept floor or a wall beyond it). The arc is a half circle of half the
+        lanes' distance whose far point reaches the nearer of the two lane ends (where the lanes keep their
+        clearance from the wall). Returns (the new run's key,
+        the path: the arc's start on this lane, the arc, then along the new lane to its exit; the arc's start
+        point), and marks the lane ends the arc passes by as swept; None when no such turn fits."""
+        if key[0] != "lane" or key[1] == key[2] or self._face_distance is None:
+            return None
+        a, b = key[1], key[2]
+        lane_b = self.samples[b]
+        u = lane_b - self.samples[a]
+        u = u / max(float(np.hypot(*u)), 1e-9)
+        todo = self._todo(stamp_ns)
+        lo, hi = sorted((a, b))
+        todo[lo : hi + 1] = False
+        if not todo.any():
+            return None
+        n = np.array([-u[1], u[0]])
+        spacing = self.config.lane_spacing_m
+        left = np.zeros(len(self.samples) + 1, bool)
+        left[:-1] = todo
+        best: tuple[tuple[bool, float], int, int, float] | None = None
+        if self.config.uturn_pick == "choose":
+            grid_ = grid or self.grid
+            field = (
+                self.frontier.field if grid_ is self.grid else CostField(grid_, self.frontier.field.config)
+            )
+            if not field.solve((pose[0], pose[1])):
+                return None
+            choice = self._choose_lane((pose[0], pose[1], math.atan2(u[1], u[0])), todo, field, grid_)
+            if choice is None or choice[0][1] == choice[0][2]:
+                return None
+            cands = [(choice[0][1], choice[0][2])]
+        else:
+            cands = [(r0, r1) for r0, r1 in _runs(todo, self.piece) if r0 != r1]
+        for r0, r1 in cands:
+            for a2, b2 in ((r0, r1), (r1, r0)):
+                u2 = self.samples[b2] - self.samples[a2]
+                u2 = u2 / max(float(np.hypot(*u2)), 1e-9)
+                rel = self.samples[a2] - lane_b
+                lateral = float(rel @ n)
+                if (
+                    float(u2 @ u) > -0.95
+                    or not 0.5 * spacing <= abs(lateral) <= 1.5 * spacing
+                    or abs(float(rel @ u)) > self.config.uturn_end_offset_m
+                ):
+                    continue
+                # Prefer a lane with swept floor (or a wall) beyond it: sweep from the edges in.
+                far = self._far_side((r0 + r1) // 2, lane_b)
+                span = self._beside[min(r0, r1) : max(r0, r1) + 1, far]
+                inner = bool(left[span].mean() > 0.5)
+                rank = (inner, abs(lateral))
+                if best is None or rank < best[0]:
+                    best = (rank, a2, b2, lateral)
+        if best is None:
+            return None
+        _, a2, b2, lateral = best
+        key2: LaneKey = ("lane", a2, b2)
+        u2 = self.samples[b2] - self.samples[a2]
+        u2 = u2 / max(float(np.hypot(*u2)), 1e-9)
+        xy = np.asarray(pose[:2], np.float64)
+        s_start = min(float(lane_b @ u), float(self.samples[a2] @ u)) - abs(lateral) / 2
+        s_start = max(s_start, float(xy @ u))  # already past it: turn from here
+        start = lane_b + (s_start - float(lane_b @ u)) * u
+        phi = np.linspace(0.0, math.pi, 9)[1:]
+        centre = start + lateral / 2 * n
+        arc = centre - lateral / 2 * np.cos(phi)[:, None] * n + abs(lateral) / 2 * np.sin(phi)[:, None] * u
+        check = np.vstack([start, arc])
+        if (self._face_distance(check) < self.lane_clearance_m - 0.01).any():
+            return None
+        if grid is not self.grid:  # `grid` carries sonar-seen clutter: none may come nearer than the walls
+            seen = grid.clearance_at(check)
+            if ((seen < self.grid.clearance_at(check) - 1e-9) & (seen < self.lane_clearance_m)).any():
+                return None
+        end = arc[-1]
+        self.swept[lo : hi + 1] = True
+        lo2, hi2 = sorted((a2, b2))
+        idx = np.arange(lo2, hi2 + 1)
+        self.swept[idx[(self.samples[idx] - end) @ u2 < 0.0]] = True  # the new lane's end the arc passed by
+        path = [(float(xy[0]), float(xy[1]))]
+        if float(np.hypot(*(start - xy))) > 0.02:
+            path.append((float(start[0]), float(start[1])))
+        path += [(float(x), float(y)) for x, y in arc]
+        path.append((float(self.samples[b2, 0]), float(self.samples[b2, 1])))
+        return key2, path, (float(start[0]), float(start[1]))
+
+    def _far_side(self, i: int, xy: np.ndarray) -> int:
+        """Which side of sample `i` (0 or 1, as in `_beside`) faces away from the point `xy`."""
+        n = len(self.samples)
+        d = [math.inf if j >= n else float(np.hypot(*(self.samples[j] - xy))) for j in self._beside[i]]
+        return int(d[1] > d[0])
 
     def reached_m(self, key: LaneKey | None) -> float:
         """How near the path's end counts as there: lanes are driven to their very end (by the wall)."""

@@ -58,7 +58,13 @@ class WanderConfig:
     lane_hidden_skip: float = 0.75  # lane points where this share of the asked floor around is unanswered
     lane_inner_cost_m: float = 2.0  # extra cost of a lane with floor to sweep on both sides of it
     lane_alone_bonus_m: float = 1.0  # less cost for a lane with swept floor or walls on both sides
+    lane_single_cost_m: float = 0.0  # extra cost of a run of a single sample (a lane's end left over)
     lane_lookahead_m: float = 0.3  # pure-pursuit look-ahead along lanes (short: the lane ends count)
+    uturn: bool = True  # turn into the neighbouring lane on an arc (sweep.py `uturn`) instead of stop-turn-go
+    uturn_peek_m: float = 0.6  # decide on the turn this far before the lane's end
+    uturn_speed_mps: float = 0.2  # speed on the arc (a 0.2 m radius at the cruise turn rate)
+    uturn_pick: str = "choose"
+    uturn_end_offset_m: float = 0.3  # the two lanes' ends may lie this far apart along the lanes
 
 
 class ExplorationMemory:
