@@ -9,8 +9,10 @@ The method took the largest blob; a person walking by breaks that. Here every tr
   best-fitting track, and weighted by how well that best track fits (a prediction near no blob says nothing);
   look evidence -- optional: how much the blob's colours resemble the robot's, learnt while it was
   confidently picked and alone (`split.py`).
-The robot's confidence is the best track's score times how much it beats the runner-up and how long the
-evidence has been gathered. Turning on the spot (no translation) carries no information and is skipped.
+The robot's confidence is the best track's score times how much it beats the runner-up -- the robot's next
+best track, and every other robot's score on the same track (two robots driving alike cannot be told apart
+by motion alone) -- and how long the evidence has been gathered. A blob too tall to be the robot (a person)
+or a merge is never confident. Turning on the spot (no translation) carries no information and is skipped.
 """
 
 from __future__ import annotations
@@ -57,6 +59,10 @@ class PickParams:
     unsure_cap: float = 0.9
     """a blob that is a merge ("rest"), or the robot's part cut out of one with less than part_confident_frac
     of it visible, gets at most unsure_cap x gate: published, never `confident` (its contact may be wrong)"""
+    max_aspect: float = 2.2
+    """a blob more than this many times taller than wide is capped the same way: a Pioneer (0.24 m tall,
+    0.43 x 0.51 m) looks at most about 1.8 times taller than wide from a camera above the floor, a standing
+    person 2-4 times from the oblique views security cameras have (raise it for a robot with a mast)"""
 
 
 def _soft(x: float, half: float) -> float:
@@ -222,6 +228,8 @@ class RobotPicker:
                 continue
             best, tid = cands[0]
             second = cands[1][0] if len(cands) > 1 else 0.0
+            rival = max((scores[(r, tid)] for r in self.robot_ids if r != rid), default=0.0)
+            second = max(second, rival)
             ev = self._ev[(rid, tid)]
             seen = min(1.0, ev.observed_s / self.p.min_evidence_s)
             if rid in predictions:
@@ -229,8 +237,11 @@ class RobotPicker:
             margin = min(1.0, (best - second) / self.p.margin_full)
             conf = float(np.clip(best * margin * seen, 0.0, 1.0))
             blob = next(t.blob for t in tracks if t.track_id == tid)
-            if blob.merge == "rest" or (
-                blob.merge == "part" and blob.visible_frac < self.p.part_confident_frac
+            w, h = blob.bbox[2], blob.bbox[3]
+            if (
+                blob.merge == "rest"
+                or (blob.merge == "part" and blob.visible_frac < self.p.part_confident_frac)
+                or h > self.p.max_aspect * max(w, 1)
             ):
                 conf = min(conf, self.p.unsure_cap * self.p.gate)
             taken.add(tid)

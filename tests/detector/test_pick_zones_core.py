@@ -103,6 +103,38 @@ def test_the_robots_learnt_colours_tell_it_from_a_person_moving_in_step_with_it(
     assert pick.track_id == robot_id and pick.confident
 
 
+def _one_blob_driving(robots: dict[str, float], width: int, height: int):  # noqa: ANN202
+    """One blob moving as the robot drives (_robot_v); `robots`: robot id -> speed factor of its odometry."""
+    tracker, picker = Tracker(), RobotPicker(list(robots))
+    u = 100.0
+    for i in range(int(10 * FPS)):
+        t = i / FPS
+        stamp = int(t * 1e9)
+        v = _robot_v(t)
+        for rid, factor in robots.items():
+            picker.on_odometry(rid, stamp, v * factor, 0.0)
+        u += v * 100 / FPS
+        blob = BlobFeatures(
+            0, width * height, (int(u), 200, width, height), (u, 200 + height / 2), (u, 200 + height)
+        )
+        (track,) = tracker.update([blob], stamp)
+        _, picks = picker.pick([track], stamp)
+    return {p.robot_id: p for p in picks}
+
+
+def test_a_blob_too_tall_to_be_the_robot_is_never_confident() -> None:
+    assert _one_blob_driving({"r1": 1.0}, 30, 24)["r1"].confident
+    tall = _one_blob_driving({"r1": 1.0}, 20, 60)["r1"]  # a person walking in step with the robot
+    assert not tall.confident and tall.confidence > 0
+
+
+def test_two_robots_driving_alike_are_not_told_apart_by_motion_alone() -> None:
+    alike = _one_blob_driving({"r1": 1.0, "r2": 1.0}, 30, 24)
+    assert not any(p.confident for p in alike.values())
+    only_r1_drives = _one_blob_driving({"r1": 1.0, "r2": 0.0}, 30, 24)
+    assert only_r1_drives["r1"].confident
+
+
 def test_zone_target_is_raised_after_the_dwell_time_and_follows_the_track() -> None:
     zone = Zone("door", ((0, 0), (200, 0), (200, 200), (0, 200)))
     watcher = ZoneWatcher("cam0", ZoneParams(enabled=True, zones=(zone,), dwell_s=2.0, follow_px=5.0))
