@@ -41,7 +41,7 @@ from services.navigator.avoid import AvoidConfig, SonarPicture, avoid, guard, to
 from services.navigator.fsm import reported_mode, select_behaviour
 from services.navigator.grid import OccupancyGrid, rasterize
 from services.navigator.planner import PlannerConfig, plan, remaining_m
-from services.navigator.pursuit import Limits, PursuitConfig, VelocityLimiter, pursue
+from services.navigator.pursuit import Limits, PursuitConfig, VelocityLimiter, drop_passed, pursue
 from services.navigator.sweep import SweepExplorer
 from services.navigator.wander import (
     ExplorationMemory,
@@ -590,6 +590,7 @@ class NavigatorCore:
             v, w = self.random_walk.command(self.pose, gap, self.grid)
             return v, w, []
         path = self._wander_path
+        drop_passed(path, (x, y))
         follow, brake = self.explorer.pursuit(self._wander_cell, self.config.pursuit)
         v, w = pursue(self.pose, np.asarray(path), self.limits, follow, brake_at_end=brake)
         if self._uturn_start is not None:

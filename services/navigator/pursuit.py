@@ -79,6 +79,19 @@ def lookahead_point(path: np.ndarray, xy: np.ndarray, lookahead_m: float) -> tup
     return path[-1], k
 
 
+def drop_passed(path: list[tuple[float, float]], xy: tuple[float, float], reach_m: float = 0.15) -> None:
+    """Drop the vertices of `path` (in place) the robot at `xy` has passed: the first segment's end once
+    it is within `reach_m` of it or beyond it along the segment. Pursuit then never turns back to an
+    earlier part of a path that folds back on itself (a transit that meets a lane at its far end)."""
+    while len(path) > 2:
+        (ax, ay), (bx, by) = path[0], path[1]
+        ex, ey = bx - ax, by - ay
+        beyond = (xy[0] - ax) * ex + (xy[1] - ay) * ey >= ex * ex + ey * ey
+        if not (beyond or math.hypot(bx - xy[0], by - xy[1]) < reach_m):
+            return
+        del path[0]
+
+
 def pursue(
     pose: tuple[float, float, float],
     path: np.ndarray,

@@ -116,6 +116,8 @@ class SweepExplorer:
     ) -> tuple[LaneKey, list[tuple[float, float]]] | None:
         """The next lane run (or frontier cell) and the path there and along it; None when nothing is left."""
         todo = self._todo(stamp_ns)
+        if self.config.lane_clutter_shut and grid is not None and grid is not self.grid and todo.any():
+            todo &= ~self._shut_by_clutter(self.samples, grid)
         if todo.any():
             field = (
                 self.frontier.field
@@ -136,6 +138,8 @@ class SweepExplorer:
         self, pose: tuple[float, float, float], todo: np.ndarray, field: CostField, grid: OccupancyGrid
     ) -> tuple[LaneKey, list[tuple[float, float]]] | None:
         runs = _runs(todo, self.piece)
+        if self.config.lane_skip_single and any(a != b for a, b in runs):
+            runs = [(a, b) for a, b in runs if a != b]  # a lane's end left over: not worth a trip of its own
         if not runs:
             return None
         cfg = self.config
@@ -170,8 +174,9 @@ class SweepExplorer:
         # ... and a strip with swept floor (or walls) on both sides is taken while the robot is near it.
         alone = np.array([neither[a : b + 1].mean() > 0.5 for a, b in runs] * 2)
         cost += cfg.lane_inner_cost_m * inner - cfg.lane_alone_bonus_m * alone
-        # A run of one sample is a lane's end left over: worth a trip only when little else is left nearby.
-        cost += cfg.lane_single_cost_m * (ends[:, 0] == ends[:, 1])
+        # A short run is a lane's end left over: worth a trip only when little else is left nearby.
+        run_m = np.hypot(*(self.samples[ends[:, 1]] - self.samples[ends[:, 0]]).T)
+        cost += cfg.lane_short_cost_m * np.clip(1.0 - run_m / cfg.lane_short_m, 0.0, 1.0)
         if not np.isfinite(cost).any():
             return None
         k = int(np.argmin(cost))
@@ -266,10 +271,8 @@ class SweepExplorer:
         check = np.vstack([start, arc])
         if (self._face_distance(check) < self.lane_clearance_m - 0.01).any():
             return None
-        if grid is not self.grid:  # `grid` carries sonar-seen clutter: none may come nearer than the walls
-            seen = grid.clearance_at(check)
-            if ((seen < self.grid.clearance_at(check) - 1e-9) & (seen < self.lane_clearance_m)).any():
-                return None
+        if grid is not self.grid and self._shut_by_clutter(check, grid).any():
+            return None  # sonar-seen clutter in the way
         end = arc[-1]
         self.swept[lo : hi + 1] = True
         lo2, hi2 = sorted((a2, b2))
@@ -281,6 +284,12 @@ class SweepExplorer:
         path += [(float(x), float(y)) for x, y in arc]
         path.append((float(self.samples[b2, 0]), float(self.samples[b2, 1])))
         return key2, path, (float(start[0]), float(start[1]))
+
+    def _shut_by_clutter(self, xy: np.ndarray, grid: OccupancyGrid) -> np.ndarray:
+        """(N,) bool: sonar-seen clutter on `grid` (not on the map) comes nearer to these points than the
+        lanes keep from walls."""
+        seen = grid.clearance_at(xy)
+        return (seen < self.grid.clearance_at(xy) - 1e-9) & (seen < self.lane_clearance_m)
 
     def _far_side(self, i: int, xy: np.ndarray) -> int:
         """Which side of sample `i` (0 or 1, as in `_beside`) faces away from the point `xy`."""
@@ -309,7 +318,16 @@ class SweepExplorer:
         """The robot could not get along this run (or to this cell): skip it for `blacklist_s`."""
         if key[0] == "lane":
             lo, hi = sorted((key[1], key[2]))
-            self._blocked_until[lo : hi + 1] = stamp_ns + int(self.config.blacklist_s * 1e9)
+            idx = np.arange(lo, hi + 1)
+            if self._xy is not None:
+                # Blocked on the lane itself: only the stretch in front of the robot is shut (clutter the
+                # map does not show), for longer; the rest of the run stays to be swept.
+                d = np.hypot(self.samples[idx, 0] - self._xy[0], self.samples[idx, 1] - self._xy[1])
+                near = idx[d <= self.config.lane_block_radius_m]
+                if len(near):
+                    self._blocked_until[near] = stamp_ns + int(self.config.lane_block_s * 1e9)
+                    return
+            self._blocked_until[idx] = stamp_ns + int(self.config.blacklist_s * 1e9)
         else:
             self.frontier.blacklist((key[1], key[2]), stamp_ns)
 

@@ -47,7 +47,7 @@ class WanderConfig:
     rechoose_s: float = 6.0  # choose again at least this often
     blacklist_s: float = 20.0  # a cell the robot could not reach is skipped this long
     # Lane sweep (sweep.py); lane_spacing_m = 0 leaves only the frontier chooser.
-    lane_spacing_m: float = 0.4  # between neighbouring lanes (the body is 0.5 m wide)
+    lane_spacing_m: float = 0.45  # at most this between neighbouring lanes (the body is 0.5 m wide)
     lane_margin_m: float = 0.04  # lanes keep the robot radius plus this from the walls
     lane_wall_extra_m: float = 0.06  # interior walls (lines on the map) count this much nearer for lanes
     lane_sample_m: float = 0.2  # lane progress is tracked at points this far apart
@@ -58,7 +58,12 @@ class WanderConfig:
     lane_hidden_skip: float = 0.75  # lane points where this share of the asked floor around is unanswered
     lane_inner_cost_m: float = 2.0  # extra cost of a lane with floor to sweep on both sides of it
     lane_alone_bonus_m: float = 1.0  # less cost for a lane with swept floor or walls on both sides
-    lane_single_cost_m: float = 0.0  # extra cost of a run of a single sample (a lane's end left over)
+    lane_short_cost_m: float = 1.5  # extra cost of a run of a single sample (a lane's end left over) ...
+    lane_short_m: float = 1.0  # ... falling to none for runs this long
+    lane_block_radius_m: float = 0.6  # blocked on a lane: its points this near the robot are shut ...
+    lane_block_s: float = 120.0  # ... this long (the rest of the run stays to be swept)
+    lane_clutter_shut: bool = False  # lane points sonar-seen clutter shuts are not chosen
+    lane_skip_single: bool = False  # ... or leave such runs to the frontier chooser while longer ones are left
     lane_lookahead_m: float = 0.3  # pure-pursuit look-ahead along lanes (short: the lane ends count)
     uturn: bool = True  # turn into the neighbouring lane on an arc (sweep.py `uturn`) instead of stop-turn-go
     uturn_peek_m: float = 0.6  # decide on the turn this far before the lane's end
