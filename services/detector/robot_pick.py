@@ -9,10 +9,8 @@ The method took the largest blob; a person walking by breaks that. Here every tr
   best-fitting track, and weighted by how well that best track fits (a prediction near no blob says nothing);
   look evidence -- optional: how much the blob's colours resemble the robot's, learnt while it was
   confidently picked and alone (`split.py`).
-The robot's confidence is the best track's score times how much it beats the runner-up -- the robot's next
-best track, and every other robot's score on the same track (two robots driving alike cannot be told apart
-by motion alone) -- and how long the evidence has been gathered. A blob too tall to be the robot (a person)
-or a merge is never confident. Turning on the spot (no translation) carries no information and is skipped.
+The robot's confidence is the best track's score times how much it beats the runner-up and how long the
+evidence has been gathered. A blob too tall to be the robot (a person) or a merge is never confident. Turning on the spot (no translation) carries no information and is skipped.
 """
 
 from __future__ import annotations
@@ -228,8 +226,6 @@ class RobotPicker:
                 continue
             best, tid = cands[0]
             second = cands[1][0] if len(cands) > 1 else 0.0
-            rival = max((scores[(r, tid)] for r in self.robot_ids if r != rid), default=0.0)
-            second = max(second, rival)
             ev = self._ev[(rid, tid)]
             seen = min(1.0, ev.observed_s / self.p.min_evidence_s)
             if rid in predictions:

@@ -40,6 +40,7 @@ from services.mapstore.storage import SampleStore
 from services.navigator.planner import path_length_m, plan
 from sim.evaluation.stack import CameraStack, RobotStack, nearest_label_pixel, stamp_ns
 from sim.simulation import Simulation
+from sim.truth import label_legend
 from sim.world import World, load_world
 
 TICK_S = 0.1  # one SIP period: sense, act
@@ -63,6 +64,8 @@ class TargetResult:
     time_s: float
     shortest_time_s: float
     reason: str = ""
+    seen_at_pixel: str = ""  # what the camera showed at the clicked pixel at the end (truth legend, or background)
+    miss_px: float = 0.0  # how far the robot's silhouette was from the clicked pixel (0 when covered)
 
 
 @dataclass
@@ -125,6 +128,7 @@ class Mission:
         self.floor = {cid: self._visible_floor(cid) for cid in self.cameras}
         self._next = {"probe": PROBE_PERIOD_S, "refit": REFIT_PERIOD_S, "coverage": 0.0}
         self._robot_label = {rid: i + 1 for i, rid in enumerate(self.robots)}
+        self._legend = label_legend(self.world)
         self._newest_det_ns = 0
 
     # ---------------------------------------------------------------------------------------- running
@@ -255,7 +259,8 @@ class Mission:
         x, y, _ = self.sim.true_pose(robot_id)
         render = self.sim.render(cam_id)
         u, v = int(round(pixel[0])), int(round(pixel[1]))
-        covered = bool(render.labels[v, u] == self._robot_label[robot_id])
+        label = int(render.labels[v, u])
+        covered = label == self._robot_label[robot_id]
         return TargetResult(
             robot_id=robot_id,
             cam_id=cam_id,
@@ -267,6 +272,10 @@ class Mission:
             time_s=elapsed,
             shortest_time_s=shortest_s,
             reason=reason,
+            seen_at_pixel=self._legend.get(label, "background"),
+            miss_px=0.0
+            if covered
+            else nearest_label_pixel(render.labels, self._robot_label[robot_id], pixel),
         )
 
     # ---------------------------------------------------------------------------------------- measuring
@@ -522,6 +531,8 @@ def summarize(mission: Mission, clicks: dict, results: list[TargetResult], wall_
                 "time_s": round(r.time_s, 1),
                 "shortest_time_s": round(r.shortest_time_s, 1),
                 "reason": r.reason[:160],
+                "seen_at_pixel": r.seen_at_pixel,
+                "miss_px": round(r.miss_px, 1) if math.isfinite(r.miss_px) else None,
             }
             for r in results
         ],

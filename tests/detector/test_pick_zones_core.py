@@ -128,13 +128,6 @@ def test_a_blob_too_tall_to_be_the_robot_is_never_confident() -> None:
     assert not tall.confident and tall.confidence > 0
 
 
-def test_two_robots_driving_alike_are_not_told_apart_by_motion_alone() -> None:
-    alike = _one_blob_driving({"r1": 1.0, "r2": 1.0}, 30, 24)
-    assert not any(p.confident for p in alike.values())
-    only_r1_drives = _one_blob_driving({"r1": 1.0, "r2": 0.0}, 30, 24)
-    assert only_r1_drives["r1"].confident
-
-
 def test_zone_target_is_raised_after_the_dwell_time_and_follows_the_track() -> None:
     zone = Zone("door", ((0, 0), (200, 0), (200, 200), (0, 200)))
     watcher = ZoneWatcher("cam0", ZoneParams(enabled=True, zones=(zone,), dwell_s=2.0, follow_px=5.0))

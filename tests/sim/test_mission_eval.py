@@ -45,6 +45,9 @@ def test_short_mission_localizes_learns_a_table_and_intercepts_targets(tmp_path)
     assert all(
         t["outcome"] in ("reached", "rejected", "aborted", "timeout") for t in result["target_results"]
     )
+    for t in result["target_results"]:  # a miss says what the camera showed at the clicked pixel instead
+        assert (t["seen_at_pixel"] == "robot:r1") == t["success"], t
+        assert (t["miss_px"] == 0) == t["success"], t
     assert result["sim_s"] >= 120
     assert report.exists() and report.stat().st_size > 10_000
 
