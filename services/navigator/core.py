@@ -16,7 +16,7 @@ follows the firm answer; if none comes, the provisional point counts as reached,
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -169,6 +169,7 @@ class NavigatorCore:
         self._wander_progress_ns = 0
         self._uturn_checked: tuple | None = None  # the lane run whose end was looked at for a U-turn
         self._uturn_start: tuple[float, float] | None = None  # slow down to the arc's speed before here
+        self._uturn_radius_m = 0.0
         self.ever_visited = np.zeros_like(self.memory.visits, dtype=bool)
         self.stall_count = 0
         self.yielding = False  # the last step held the robot still for something approaching
@@ -592,15 +593,18 @@ class NavigatorCore:
         path = self._wander_path
         drop_passed(path, (x, y))
         follow, brake = self.explorer.pursuit(self._wander_cell, self.config.pursuit)
-        v, w = pursue(self.pose, np.asarray(path), self.limits, follow, brake_at_end=brake)
+        ahead = 0.0
         if self._uturn_start is not None:
             sx, sy = self._uturn_start
             ahead = (sx - x) * math.cos(self.pose[2]) + (sy - y) * math.sin(self.pose[2])
             if ahead < -0.3:
                 self._uturn_start = None  # into the new lane
-            else:
-                v_arc = self.config.explore.uturn_speed_mps
-                v = min(v, math.sqrt(v_arc**2 + 2.0 * self.limits.decel_mps2 * max(0.0, ahead)))
+            else:  # a look-ahead that follows the turn's corners
+                follow = replace(follow, lookahead_m=min(follow.lookahead_m, self._uturn_radius_m + 0.05))
+        v, w = pursue(self.pose, np.asarray(path), self.limits, follow, brake_at_end=brake)
+        if self._uturn_start is not None:
+            v_arc = 0.9 * self.limits.omega_radps * self._uturn_radius_m
+            v = min(v, math.sqrt(v_arc**2 + 2.0 * self.limits.decel_mps2 * max(0.0, ahead)))
         remaining = remaining_m(path, self.pose[:2])
         if v == 0.0 and w != 0.0:
             self._wander_progress_ns = now  # turning in place toward the path is not being blocked
@@ -627,7 +631,7 @@ class NavigatorCore:
         turn = self.explorer.uturn(key, self.pose, now, self._grid_with_clutter())
         if turn is None:
             return
-        self._wander_cell, self._wander_path, self._uturn_start = turn
+        self._wander_cell, self._wander_path, self._uturn_start, self._uturn_radius_m = turn
         self._uturn_checked = self._wander_cell
         self._wander_ns = now
         self._wander_best, self._wander_progress_ns = math.inf, now

@@ -199,14 +199,14 @@ class SweepExplorer:
 
     def uturn(
         self, key: LaneKey, pose: tuple[float, float, float], stamp_ns: int, grid: OccupancyGrid | None = None
-    ) -> tuple[LaneKey, list[tuple[float, float]], tuple[float, float]] | None:
+    ) -> tuple[LaneKey, list[tuple[float, float]], tuple[float, float], float] | None:
         """Near the end of lane run `key`: when a run still to sweep on the neighbouring lane starts beside
         this one's end, the other way, turn into it on an arc instead of stopping at the end and turning in
-        place (of two, the one with swept floor or a wall beyond it). The arc is a half circle of half the
-        lanes' distance whose far point reaches the nearer of the two lane ends (where the lanes keep their
-        clearance from the wall). Returns (the new run's key,
-        the path: the arc's start on this lane, the arc, then along the new lane to its exit; the arc's start
-        point), and marks the lane ends the arc passes by as swept; None when no such turn fits."""
+        place (of two, the one with swept floor or a wall beyond it). The turn is two quarter circles of
+        `uturn_radius_m` (at most half the lanes' distance; a half circle then) joined by a straight stretch
+        along the nearer of the two lane ends (where the lanes keep their clearance from the wall). Returns
+        (the new run's key, the path: the turn's start on this lane, the turn, then along the new lane to its
+        exit; the turn's start point; its radius), and marks the lane ends the arc passes by as swept; None when no such turn fits."""
         if key[0] != "lane" or key[1] == key[2] or self._face_distance is None:
             return None
         a, b = key[1], key[2]
@@ -262,12 +262,19 @@ class SweepExplorer:
         u2 = self.samples[b2] - self.samples[a2]
         u2 = u2 / max(float(np.hypot(*u2)), 1e-9)
         xy = np.asarray(pose[:2], np.float64)
-        s_start = min(float(lane_b @ u), float(self.samples[a2] @ u)) - abs(lateral) / 2
+        width = abs(lateral)
+        r = min(width / 2, self.config.uturn_radius_m or width / 2)
+        s_start = min(float(lane_b @ u), float(self.samples[a2] @ u)) - r
         s_start = max(s_start, float(xy @ u))  # already past it: turn from here
         start = lane_b + (s_start - float(lane_b @ u)) * u
-        phi = np.linspace(0.0, math.pi, 9)[1:]
-        centre = start + lateral / 2 * n
-        arc = centre - lateral / 2 * np.cos(phi)[:, None] * n + abs(lateral) / 2 * np.sin(phi)[:, None] * u
+        side = n if lateral > 0 else -n
+        # Quarter circle of radius r, straight across (when the lanes are wider apart than 2r), quarter circle.
+        phi = np.linspace(0.0, math.pi / 2, 5)[1:]
+        first = start + r * side - r * np.cos(phi)[:, None] * side + r * np.sin(phi)[:, None] * u
+        c2 = start + (width - r) * side
+        phi2 = np.linspace(math.pi / 2, math.pi, 5)[1 if width - 2 * r < 0.01 else 0 :]
+        second = c2 - r * np.cos(phi2)[:, None] * side + r * np.sin(phi2)[:, None] * u
+        arc = np.vstack([first, second])
         check = np.vstack([start, arc])
         if (self._face_distance(check) < self.lane_clearance_m - 0.01).any():
             return None
@@ -283,7 +290,7 @@ class SweepExplorer:
             path.append((float(start[0]), float(start[1])))
         path += [(float(x), float(y)) for x, y in arc]
         path.append((float(self.samples[b2, 0]), float(self.samples[b2, 1])))
-        return key2, path, (float(start[0]), float(start[1]))
+        return key2, path, (float(start[0]), float(start[1])), r
 
     def _shut_by_clutter(self, xy: np.ndarray, grid: OccupancyGrid) -> np.ndarray:
         """(N,) bool: sonar-seen clutter on `grid` (not on the map) comes nearer to these points than the

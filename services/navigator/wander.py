@@ -67,9 +67,9 @@ class WanderConfig:
     lane_lookahead_m: float = 0.3  # pure-pursuit look-ahead along lanes (short: the lane ends count)
     uturn: bool = True  # turn into the neighbouring lane on an arc (sweep.py `uturn`) instead of stop-turn-go
     uturn_peek_m: float = 0.6  # decide on the turn this far before the lane's end
-    uturn_speed_mps: float = 0.2  # speed on the arc (a 0.2 m radius at the cruise turn rate)
+    uturn_radius_m: float = 0.0  # the turn's corners (0: a half circle of half the lanes' distance)
     uturn_pick: str = "choose"
-    uturn_end_offset_m: float = 0.3  # the two lanes' ends may lie this far apart along the lanes
+    uturn_end_offset_m: float = 0.6  # the two lanes' ends may lie this far apart along the lanes
 
 
 class ExplorationMemory:
