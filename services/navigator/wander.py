@@ -53,7 +53,7 @@ class WanderConfig:
     lane_sample_m: float = 0.2  # lane progress is tracked at points this far apart
     lane_passed_m: float = 0.2  # a lane point is swept once the robot's centre passes this close
     lane_end_m: float = 0.04  # a lane is done when the robot's centre is this close to its end
-    lane_turn_cost_m: float = 0.8  # travel-cost equivalent of turning round (π rad), to and onto a lane
+    lane_turn_cost_m: float = 1.4  # travel-cost equivalent of turning round (π rad), to and onto a lane
     lane_hidden_cost_m: float = 3.0  # extra cost of a lane amid floor no camera's table answers
     lane_hidden_skip: float = 0.75  # lane points where this share of the asked floor around is unanswered
     lane_inner_cost_m: float = 2.0  # extra cost of a lane with floor to sweep on both sides of it
