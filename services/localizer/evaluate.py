@@ -21,6 +21,7 @@ import argparse
 import json
 import math
 import sys
+import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 
@@ -51,6 +52,8 @@ class Episode:
     updates: int = 0
     sonar_messages: int = 0
     false_converged_frac: float = 0.0  # share of converged-flag updates with the estimate out of tolerance
+    localizer_cpu_s: float = 0.0  # CPU time spent in the localizer's message handlers
+    rival_takeovers: int = 0
 
 
 def wander_command(ranges: dict[int, float], rng: np.random.Generator, state: dict) -> tuple[float, float]:
@@ -124,10 +127,10 @@ def run_episode(
     while len(errors) < kidnap_after + window and sim.t_s < 3600:
         sim.step(0.1)
         for odom, sonar in bridge.messages(sim):
+            cpu0 = time.process_time()
             loc.on_odometry(odom)
-            if sonar is None:
-                continue
-            est, _ = loc.on_sonar(sonar)
+            est = None if sonar is None else loc.on_sonar(sonar)[0]
+            ep.localizer_cpu_s += time.process_time() - cpu0
             if est is None:
                 continue
             tx, ty, tth = sim.true_pose(robot_id)
@@ -162,6 +165,7 @@ def run_episode(
     )
     ep.updates = loc.stats.updates
     ep.sonar_messages = loc.stats.sonar_messages
+    ep.rival_takeovers = loc.stats.rival_takeovers
     return ep
 
 
@@ -194,6 +198,9 @@ def summarize(episodes: list[Episode], window: int) -> dict:
         "kidnap_recovered_frac": round(float(np.mean([e.recovered_after is not None for e in episodes])), 3),
         "kidnap_m_median": round(float(np.median([e.kidnap_m for e in episodes])), 2),
         "false_converged_frac_mean": round(float(np.mean([e.false_converged_frac for e in episodes])), 4),
+        "localizer_cpu_ms_per_update": round(
+            1000 * sum(e.localizer_cpu_s for e in episodes) / max(1, sum(e.updates for e in episodes)), 3
+        ),
         "sonar_messages_per_update": round(
             sum(e.sonar_messages for e in episodes) / max(1, sum(e.updates for e in episodes)), 2
         ),

@@ -21,6 +21,7 @@ import numpy as np
 from schemas.messages import EventKind, Odometry, ParticleCloud, PoseEstimate, Sonar
 from schemas.prior_map import PriorMap
 from schemas.robot_model import RobotModel
+from services.localizer.ambiguity import Ambiguity, Verdict
 from services.localizer.freespace import FreeSpace
 from services.localizer.particle_filter import Estimate, FilterConfig, ParticleFilter, wrap
 from services.localizer.raycast import Caster, ExactCaster, TableCaster
@@ -82,6 +83,8 @@ class UpdateStats:
     link_losses: int = 0
     odometry_jumps: int = 0
     relocalizations: int = 0
+    ambiguous_holds: int = 0  # updates the flag stayed down only because a rival pose fit as well
+    rival_takeovers: int = 0  # times half the belief moved to a rival that explained the history better
     dropped: dict[str, int] = field(default_factory=dict)
 
 
@@ -107,6 +110,12 @@ class Localizer:
         res = config.table_res_m if config.caster == "table" else 0.05
         self.free_space = FreeSpace(prior_map, res_m=res, clearance_m=config.free_clearance_m)
         self.filter = ParticleFilter(config, self.free_space, self.caster, np.random.default_rng(seed))
+        self.ambiguity = (
+            Ambiguity(config, prior_map.segments(), self.caster) if config.ambiguity_test else None
+        )
+        self.verdict: Verdict | None = None
+        self.updates_since_takeover = 0
+        self.updates_since_check = 0
         sonars = robot.front_sonars() if config.sonar_set == "front" else robot.sonars
         self.mounts = {s.index: (s.x_m, s.y_m, s.heading_rad) for s in sonars}
         self.min_beams = config.min_beams_per_update
@@ -155,6 +164,8 @@ class Localizer:
                 self.stats.odometry_jumps += 1
                 text = f"odometry jumped {math.hypot(step[0], step[1]):.2f} m in {dt_s:.2f} s; relocalizing"
             self.filter.scatter(c.reappear_random_frac, c.reappear_sigma_xy_m, c.reappear_sigma_theta_rad)
+            if self.ambiguity is not None:
+                self.ambiguity.reset()
             notices.append(self._set_converged(False, text))
         self.odom_history.append((msg.stamp_ns, pose))
         return [n for n in notices if n is not None]
@@ -222,6 +233,8 @@ class Localizer:
         self.filter_odom = now
         est = self.filter.step(delta, mounts, ranges)
         self.stats.updates += 1
+        if self.ambiguity is not None:
+            self.ambiguity.record(now, mounts, ranges)
         notices = self._assess(est, mounts, ranges)
         self.last_estimate = est
         return self.pose_message(stamp_ns, est), [n for n in notices if n is not None]
@@ -239,10 +252,22 @@ class Localizer:
         tight = std_xy <= c.converge_max_std_xy_m and std_th <= c.converge_max_std_theta_rad
         notices: list[Notice | None] = []
         self.held_updates = self.held_updates + 1 if self.confidence >= c.converge_confidence and tight else 0
+        unambiguous, rival_leads = self._ambiguity_test(est)
         if not self.converged and self.held_updates >= c.converge_hold_updates:
-            notices.append(self._set_converged(True, f"converged (confidence {self.confidence:.2f})"))
+            if unambiguous:
+                text = f"converged (confidence {self.confidence:.2f})"
+                if self.verdict is not None:
+                    v = self.verdict
+                    text += f", fits the last {v.beams} beams {v.lead:.2f} better than any mirror pose"
+                notices.append(self._set_converged(True, text))
+            else:
+                self.stats.ambiguous_holds += 1
         elif self.converged and (self.confidence < c.lose_confidence or not tight):
             notices.append(self._set_converged(False, f"lost (confidence {self.confidence:.2f})"))
+        elif self.converged and rival_leads:
+            notices.append(self._set_converged(False, "lost (another pose explains the recent sonar better)"))
+        if rival_leads and self.updates_since_takeover >= c.ambiguity_min_history:
+            self._take_over_rival()
         # A belief that explains the readings poorly for long is probably a wrong mode: re-spread part of it.
         self.lost_updates = self.lost_updates + 1 if self.fit_ema < c.relocalize_fit else 0
         if c.relocalize_lost_updates and self.lost_updates >= c.relocalize_lost_updates:
@@ -250,6 +275,41 @@ class Localizer:
             self.stats.relocalizations += 1
             self.lost_updates = 0
         return notices
+
+    def _ambiguity_test(self, est: Estimate) -> tuple[bool, bool]:
+        """(the estimate leads every rival pose on the history by the margin, a rival leads the estimate)."""
+        amb = self.ambiguity
+        if amb is None:
+            return True, False
+        c = self.config
+        self.updates_since_takeover += 1
+        self.updates_since_check += 1
+        pending = not self.converged and self.held_updates >= c.converge_hold_updates
+        if not pending and self.updates_since_check < c.ambiguity_check_every:
+            return False, False
+        self.updates_since_check = 0
+        self.verdict = amb.verdict((est.x_m, est.y_m, est.theta_rad), self.filter_odom)
+        if self.verdict is None:
+            return False, False
+        unambiguous = len(amb.history) >= c.ambiguity_min_history and self.verdict.lead >= c.ambiguity_margin
+        return unambiguous, self.verdict.lead <= -c.ambiguity_replace_margin
+
+    def _take_over_rival(self) -> None:
+        """Move a share of the belief next to the rival pose (a wrong mode gets replaced)."""
+        pf, (x, y, theta) = self.filter, self.verdict.rival_pose
+        n_move = int(round(self.config.ambiguity_replace_frac * pf.n))
+        pick = pf.rng.choice(pf.n, size=n_move, replace=False)
+        pf.particles[pick] = np.column_stack(
+            [
+                pf.rng.normal(x, 0.1, n_move),
+                pf.rng.normal(y, 0.1, n_move),
+                wrap(pf.rng.normal(theta, 0.05, n_move)),
+            ]
+        )
+        pf.weights = np.full(pf.n, 1.0 / pf.n)
+        self.held_updates = 0
+        self.updates_since_takeover = 0
+        self.stats.rival_takeovers += 1
 
     # ------------------------------------------------------------------------------------------ outputs
     def pose_message(self, stamp_ns: int, est: Estimate) -> PoseEstimate:

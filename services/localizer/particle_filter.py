@@ -112,6 +112,26 @@ class FilterConfig(BaseModel):
         default=0.6, ge=0, le=1, description="a fit (beam agreement EMA) below is poor"
     )
     relocalize_random_frac: float = Field(default=0.5, ge=0, le=1, description="share re-spread uniformly")
+    # The ambiguity test behind the converged flag (ambiguity.py).
+    ambiguity_test: bool = Field(default=False, description="converge only ahead of the map's mirror poses")
+    ambiguity_history_updates: int = Field(default=25, ge=1, description="updates of beams kept (history)")
+    ambiguity_exclusion_m: float = Field(default=1.0, gt=0, description="a rival pose is this far off ...")
+    ambiguity_exclusion_rad: float = Field(default=0.8, gt=0, description="... or turned this far")
+    ambiguity_candidates: int = Field(default=5, ge=1, description="best rivals refined on offsets")
+    ambiguity_margin: float = Field(
+        default=0.05, ge=0, le=1, description="history fit the estimate must lead every rival by"
+    )
+    ambiguity_replace_margin: float = Field(
+        default=0.05, ge=0, le=1, description="a rival leading by this takes over part of the belief"
+    )
+    ambiguity_min_votes: int = Field(
+        default=2, ge=2, description="corners a symmetry must carry onto corners"
+    )
+    ambiguity_check_every: int = Field(
+        default=4, ge=1, description="updates between tests (and at converging)"
+    )
+    ambiguity_min_history: int = Field(default=10, ge=1, description="updates of history before converging")
+    ambiguity_replace_frac: float = Field(default=0.5, ge=0, le=1, description="share moved to the rival")
     link_loss_s: float = Field(default=1.0, gt=0, description="odometry gap treated as link loss")
     reappear_random_frac: float = Field(default=0.5, ge=0, le=1, description="share re-spread after a loss")
     reappear_sigma_xy_m: float = Field(default=0.3, ge=0)
@@ -136,6 +156,7 @@ PROFILES: dict[str, dict[str, object]] = {
         "relocalize_lost_updates": 15,
         "free_clearance_m": 0.15,
         "converge_hold_updates": 3,
+        "ambiguity_test": True,
     },
 }
 

@@ -30,15 +30,21 @@ ROOM = PriorMap(
 
 
 class SyntheticRobot:
-    """Drives a fixed loop in ROOM; reports odometry (with drift) and all 8 front sonars every step."""
+    """Drives in a map (ROOM unless given); reports odometry (with drift) and all 8 front sonars every step."""
 
-    def __init__(self, robot: RobotModel, seed: int, start: tuple[float, float, float] = (1.5, 1.5, 0.0)):
+    def __init__(
+        self,
+        robot: RobotModel,
+        seed: int,
+        start: tuple[float, float, float] = (1.5, 1.5, 0.0),
+        prior_map: PriorMap = ROOM,
+    ):
         self.robot = robot
         self.rng = np.random.default_rng(seed)
         self.true = np.array(start, dtype=np.float64)
         self.odom = np.zeros(3)
         self.stamp_ns = 1_000_000_000
-        self.segments = ROOM.segments()
+        self.segments = prior_map.segments()
 
     def step(self, v_mps: float, omega_radps: float, dt_s: float = 0.1) -> tuple[Odometry, Sonar]:
         """Move (not into walls), then report odometry (3 % scale error on turning) and noisy sonar ranges."""
