@@ -9,7 +9,8 @@ experiment:
 2. **Targets** (`--targets N`): random reachable floor points that some camera sees are "clicked" at their
    true pixel in that camera; each robot in turn intercepts its targets. A target succeeds when the robot's
    body covers the clicked pixel in that camera's image (the published criterion), judged on the rendered
-   truth labels.
+   truth labels of that frame drawn without the people (a person waiting in front of the robot hides it
+   but does not undo the arrival); each target also says what the camera showed at the pixel.
 
 Metrics (one JSON object with `--json`; a PNG report): localization convergence and tracking error; coverage
 over time; ground-click error of the published bucket method and of the default method; per target success,
@@ -64,7 +65,9 @@ class TargetResult:
     time_s: float
     shortest_time_s: float
     reason: str = ""
-    seen_at_pixel: str = ""  # what the camera showed at the clicked pixel at the end (truth legend, or background)
+    seen_at_pixel: str = (
+        ""  # what the camera showed at the clicked pixel at the end (truth legend, or background)
+    )
     miss_px: float = 0.0  # how far the robot's silhouette was from the clicked pixel (0 when covered)
 
 
@@ -257,10 +260,15 @@ class Mission:
             self.tick()
         elapsed = self.sim.t_s - t0
         x, y, _ = self.sim.true_pose(robot_id)
-        render = self.sim.render(cam_id)
+        seen = self.sim.render(cam_id)
         u, v = int(round(pixel[0])), int(round(pixel[1]))
-        label = int(render.labels[v, u])
-        covered = label == self._robot_label[robot_id]
+        label = int(seen.labels[v, u])
+        # The published criterion is geometric: the robot's body covers the clicked pixel. A person standing
+        # between the camera and the robot (people now wait for a robot in their way) hides it from view but
+        # does not undo the arrival, so the robot is judged in the same frame drawn without the people.
+        robots_only = self.sim.renderer(cam_id).render(self.sim.t_s, self.sim.robot_bodies(), {}, noise=False)
+        mine = self._robot_label[robot_id]
+        covered = int(robots_only.labels[v, u]) == mine
         return TargetResult(
             robot_id=robot_id,
             cam_id=cam_id,
@@ -273,9 +281,7 @@ class Mission:
             shortest_time_s=shortest_s,
             reason=reason,
             seen_at_pixel=self._legend.get(label, "background"),
-            miss_px=0.0
-            if covered
-            else nearest_label_pixel(render.labels, self._robot_label[robot_id], pixel),
+            miss_px=0.0 if covered else nearest_label_pixel(robots_only.labels, mine, pixel),
         )
 
     # ---------------------------------------------------------------------------------------- measuring
