@@ -70,7 +70,8 @@ class NavigatorConfig:
     stale_s: float = 1.0  # no sonar or pose this long: stop
     clutter_range_m: float = 1.5  # sonar hits this close that the map does not explain are clutter ...
     clutter_memory_s: float = 20.0  # ... remembered this long for replanning
-    clutter_persist_s: float = 1.5  # a cell hit over this long is static clutter, not a passer-by
+    clutter_persist_s: float = 1.5  # a cell hit over this long is static clutter, not a passer-by ...
+    clutter_static_s: float = 300.0  # ... and is remembered this long since it was last confirmed
     stall_backoff_s: float = 1.0  # after a wheel stall, do not drive for this long
     refine_period_s: float = 2.0  # ask the active goal's pixel again this often
     accept_provisional: bool = True  # drive to the table's extrapolation while it does not cover the pixel
@@ -158,6 +159,7 @@ class NavigatorCore:
         self._pending: dict[str, Target] = {}
         self._events: list[NavEvent] = []
         self._clutter: list[tuple[int, np.ndarray]] = []
+        self._static_clutter: dict[int, tuple[int, tuple[float, float]]] = {}  # cell -> (confirmed ns, point)
         self._blocked_since_ns: int | None = None
         self._backoff_until_ns = 0
         self._backoff_v = 0.0
@@ -522,24 +524,32 @@ class NavigatorCore:
 
     def _grid_with_clutter(self, persistent_only: bool = False) -> OccupancyGrid:
         """The planning grid plus the unmapped sonar hits remembered; `persistent_only` keeps only cells hit
-        over at least `clutter_persist_s` (static clutter rather than people walking by)."""
+        over at least `clutter_persist_s` (static clutter rather than people walking by). Cells found
+        persistent are remembered for `clutter_static_s` (a box on the floor stays where it is) and are in
+        both."""
         horizon = self._now_ns - int(self.config.clutter_memory_s * 1e9)
         self._clutter = [(t, p) for t, p in self._clutter if t >= horizon]
-        if not self._clutter:
-            return self.grid
-        points = np.concatenate([p for _, p in self._clutter])
-        if persistent_only:
+        static_horizon = self._now_ns - int(self.config.clutter_static_s * 1e9)
+        self._static_clutter = {k: v for k, v in self._static_clutter.items() if v[0] >= static_horizon}
+        points = np.zeros((0, 2))
+        if self._clutter:
+            points = np.concatenate([p for _, p in self._clutter])
             stamps = np.concatenate([np.full(len(p), t) for t, p in self._clutter])
             cells = self.grid.to_cell(points)
             keys = cells[:, 0] * 100_000 + cells[:, 1]
             order = np.argsort(keys)
             keys, stamps, points = keys[order], stamps[order], points[order]
-            _, first, counts = np.unique(keys, return_index=True, return_counts=True)
+            uniq, first, counts = np.unique(keys, return_index=True, return_counts=True)
             span = np.maximum.reduceat(stamps, first) - np.minimum.reduceat(stamps, first)
-            keep = np.repeat(span >= self.config.clutter_persist_s * 1e9, counts)
-            points = points[keep]
-            if not len(points):
-                return self.grid
+            lasting = span >= self.config.clutter_persist_s * 1e9
+            for k, i in zip(uniq[lasting], first[lasting], strict=True):
+                self._static_clutter[int(k)] = (self._now_ns, (float(points[i, 0]), float(points[i, 1])))
+            if persistent_only:
+                points = points[np.repeat(lasting, counts)]
+        if self._static_clutter:
+            points = np.vstack([points, np.asarray([p for _, p in self._static_clutter.values()])])
+        if not len(points):
+            return self.grid
         return self.grid.with_obstacles(points)
 
     def _mark_blocked(self, now: int) -> None:

@@ -63,7 +63,9 @@ class WanderConfig:
     lane_block_radius_m: float = 0.6  # blocked on a lane: its points this near the robot are shut ...
     lane_block_s: float = 120.0  # ... this long (the rest of the run stays to be swept)
     lane_clutter_shut: bool = False  # lane points sonar-seen clutter shuts are not chosen
-    lane_skip_single: bool = False  # ... or leave such runs to the frontier chooser while longer ones are left
+    lane_skip_single: bool = (
+        False  # ... or leave such runs to the frontier chooser while longer ones are left
+    )
     lane_lookahead_m: float = 0.3  # pure-pursuit look-ahead along lanes (short: the lane ends count)
     uturn: bool = True  # turn into the neighbouring lane on an arc (sweep.py `uturn`) instead of stop-turn-go
     uturn_peek_m: float = 0.6  # decide on the turn this far before the lane's end
