@@ -63,9 +63,11 @@ def first_within(track, tol_m: float = 0.25, tol_rad: float = 0.25) -> int | Non
 @pytest.mark.parametrize(("profile", "within", "needed"), [("paper", 120, 1), ("default", 80, 3)])
 def test_localizer_converges_from_a_uniform_belief_and_then_tracks(profile, within, needed):
     wins = 0
-    for seed in range(4):
+    # Start poses in free space (seed 1 used to start on the wall at x = 3).
+    starts = [(1.5, 1.2, 0.0), (4.0, 3.0, 0.4), (4.5, 1.2, 0.8), (1.5, 2.0, 1.2)]
+    for seed, start in enumerate(starts):
         loc = make_localizer(profile, seed)
-        bot = SyntheticRobot(ROBOT, seed, start=(1.5 + 1.5 * (seed % 3), 1.2 + 0.8 * (seed // 3), 0.4 * seed))
+        bot = SyntheticRobot(ROBOT, seed, start=start)
         track = drive(loc, bot, 150)
         at = first_within(track)
         if at is not None and at <= within:
