@@ -13,6 +13,10 @@ Figures (over all seeds):
 - track_err_m_median / _p95, heading_err_deg_median: every update after that point, until the kidnap.
 - kidnap_recovery_updates_median: updates after the kidnap until the same criterion holds again (a run that
   never recovers counts as the window length + 1); kidnap_recovered_frac beside it.
+- false_converged_frac_mean: per run, the share of updates before the kidnap with the converged flag set while
+  the estimate is out of that tolerance, averaged; false_converged_after_kidnap_frac_mean likewise after it.
+- converged_flag_updates_median: the update at which the flag first rose (never = null).
+- localizer_cpu_ms_per_update: CPU time in the localizer's handlers (on_odometry + on_sonar) per update.
 """
 
 from __future__ import annotations
@@ -52,6 +56,7 @@ class Episode:
     updates: int = 0
     sonar_messages: int = 0
     false_converged_frac: float = 0.0  # share of converged-flag updates with the estimate out of tolerance
+    false_converged_after_kidnap_frac: float = 0.0  # the same after the kidnap
     localizer_cpu_s: float = 0.0  # CPU time spent in the localizer's message handlers
     rival_takeovers: int = 0
 
@@ -163,6 +168,12 @@ def run_episode(
     ep.false_converged_frac = (
         float(np.mean([not (e <= TOL_XY_M and h <= TOL_THETA_RAD) for e, h in conv])) if conv else 0.0
     )
+    conv_after = [e for e, f in zip(after, flags[kidnap_after:], strict=False) if f]
+    ep.false_converged_after_kidnap_frac = (
+        float(np.mean([not (e <= TOL_XY_M and h <= TOL_THETA_RAD) for e, h in conv_after]))
+        if conv_after
+        else 0.0
+    )
     ep.updates = loc.stats.updates
     ep.sonar_messages = loc.stats.sonar_messages
     ep.rival_takeovers = loc.stats.rival_takeovers
@@ -198,6 +209,9 @@ def summarize(episodes: list[Episode], window: int) -> dict:
         "kidnap_recovered_frac": round(float(np.mean([e.recovered_after is not None for e in episodes])), 3),
         "kidnap_m_median": round(float(np.median([e.kidnap_m for e in episodes])), 2),
         "false_converged_frac_mean": round(float(np.mean([e.false_converged_frac for e in episodes])), 4),
+        "false_converged_after_kidnap_frac_mean": round(
+            float(np.mean([e.false_converged_after_kidnap_frac for e in episodes])), 4
+        ),
         "localizer_cpu_ms_per_update": round(
             1000 * sum(e.localizer_cpu_s for e in episodes) / max(1, sum(e.updates for e in episodes)), 3
         ),
