@@ -55,7 +55,7 @@ class WanderConfig:
     lane_end_m: float = 0.04  # a lane is done when the robot's centre is this close to its end
     lane_turn_cost_m: float = 1.4  # travel-cost equivalent of turning round (π rad), to and onto a lane
     lane_hidden_cost_m: float = 3.0  # extra cost of a lane amid floor no camera's table answers
-    lane_hidden_skip: float = 0.75  # lane points where this share of the asked floor around is unanswered
+    lane_hidden_skip: float = 0.6  # lane points where this share of the asked floor around is unanswered
     lane_inner_cost_m: float = 2.0  # extra cost of a lane with floor to sweep on both sides of it
     lane_alone_bonus_m: float = 1.0  # less cost for a lane with swept floor or walls on both sides
     lane_short_cost_m: float = 1.5  # extra cost of a run of a single sample (a lane's end left over) ...
