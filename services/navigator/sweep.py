@@ -278,7 +278,7 @@ class SweepExplorer:
         check = np.vstack([start, arc])
         if (self._face_distance(check) < self.lane_clearance_m - 0.01).any():
             return None
-        if grid is not self.grid and self._shut_by_clutter(check, grid).any():
+        if grid is not None and grid is not self.grid and self._shut_by_clutter(check, grid).any():
             return None  # sonar-seen clutter in the way
         end = arc[-1]
         self.swept[lo : hi + 1] = True
