@@ -30,7 +30,7 @@ from services.localizer.particle_filter import FilterConfig, wrap
 from services.localizer.raycast import Caster
 
 Pose2 = tuple[float, float, float]
-SCREEN_KEEP = 64  # rivals kept after the first screening
+SCREEN_KEEP = 32  # rivals kept after the first screening
 
 
 @dataclass(frozen=True)
@@ -89,6 +89,9 @@ class Ambiguity:
         d = np.linspace(-1.0, 1.0, 3)
         gx, gy, gt = np.meshgrid(d * 0.1, d * 0.1, d * 0.05, indexing="ij")
         self.offsets = np.column_stack([gx.ravel(), gy.ravel(), gt.ravel()])  # refinement grid, robot frame
+        d5 = np.linspace(-0.4, 0.4, 5)
+        gx, gy, gt = np.meshgrid(d5, d5, d * 0.1, indexing="ij")
+        self.coarse_offsets = np.column_stack([gx.ravel(), gy.ravel(), gt.ravel()])
 
     def reset(self) -> None:
         """Forget the history (odometry restarted)."""
@@ -126,15 +129,17 @@ class Ambiguity:
         main_fit = float(self.history_fit(main, local, ranges)[0])
         if not len(rivals):
             return Verdict(main_fit, 0.0, main_pose, len(ranges))
-        # Screen: every rival on the latest two updates' beams, the best of them on a spread-out share of
-        # the history, the best few of those refined on all of it.
+        # Screen every rival on the latest two updates' beams; search a coarse grid of offsets round the
+        # best of them on a spread-out share of the history (a symmetry that holds only roughly puts the
+        # image a few decimetres off the other mode); refine the best few on a fine grid on all of it.
         recent = sum(len(r) for _, r in list(self.history)[-2:])
         if len(rivals) > SCREEN_KEEP:
             fits = self.history_fit(rivals, local[-recent:], ranges[-recent:])
             rivals = rivals[np.argpartition(-fits, SCREEN_KEEP)[:SCREEN_KEEP]]
-        step = max(1, len(ranges) // 128)
-        fits = self.history_fit(rivals, local[::step], ranges[::step])
-        best = rivals[np.argsort(-fits)[: self.config.ambiguity_candidates]]
+        step = max(1, len(ranges) // 32)
+        coarse = _compose_grid(rivals, self.coarse_offsets)
+        fits = self.history_fit(coarse, local[::step], ranges[::step])
+        best = coarse[np.argsort(-fits)[: self.config.ambiguity_candidates]]
         refined = _compose_grid(best, self.offsets)
         refined_fits = self.history_fit(refined, local, ranges)
         i = int(np.argmax(refined_fits))

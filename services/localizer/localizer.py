@@ -284,8 +284,10 @@ class Localizer:
         c = self.config
         self.updates_since_takeover += 1
         self.updates_since_check += 1
-        pending = not self.converged and self.held_updates >= c.converge_hold_updates
-        if not pending and self.updates_since_check < c.ambiguity_check_every:
+        converging = not self.converged and self.held_updates >= c.converge_hold_updates
+        if self.updates_since_check < (
+            min(2, c.ambiguity_check_every) if converging else c.ambiguity_check_every
+        ):
             return False, False
         self.updates_since_check = 0
         self.verdict = amb.verdict((est.x_m, est.y_m, est.theta_rad), self.filter_odom)
