@@ -677,14 +677,15 @@ class NavigatorCore:
         return first
 
     def _away_from_contact(self) -> float:
-        """-0.1 m/s when the nearest mapped wall is ahead of the robot, +0.1 when behind, 0 when none is
-        within touching distance (then the contact was unmapped: a person or clutter)."""
+        """-0.1 m/s when the nearest mapped wall is ahead of the robot, +0.1 when behind; when none is within
+        touching distance the contact was unmapped (clutter, or a person standing: the simulated people
+        wait for robots rather than walk into them): back away from the way it was driving."""
         if self.pose is None or not self.localized:
             return 0.0
         x, y, th = self.pose
         r = self.robot.radius_m + 0.1
         if float(self.grid.clearance_at(np.array([[x, y]]))[0]) > r:
-            return 0.0
+            return -0.1 if self.limiter.v_mps >= 0 else 0.1
         h = self.grid.resolution_m
         probe = np.array([[x + h, y], [x - h, y], [x, y + h], [x, y - h]])
         c = self.grid.clearance_at(probe)
