@@ -92,6 +92,7 @@ class Ambiguity:
         d5 = np.linspace(-0.4, 0.4, 5)
         gx, gy, gt = np.meshgrid(d5, d5, d * 0.1, indexing="ij")
         self.coarse_offsets = np.column_stack([gx.ravel(), gy.ravel(), gt.ravel()])
+        self.coarse_penalty = 1e-3 * np.hypot(gx.ravel(), gy.ravel()) + 1e-3 * np.abs(gt.ravel())
 
     def reset(self) -> None:
         """Forget the history (odometry restarted)."""
@@ -129,17 +130,30 @@ class Ambiguity:
         main_fit = float(self.history_fit(main, local, ranges)[0])
         if not len(rivals):
             return Verdict(main_fit, 0.0, main_pose, len(ranges))
-        # Screen every rival on the latest two updates' beams; search a coarse grid of offsets round the
-        # best of them on a spread-out share of the history (a symmetry that holds only roughly puts the
-        # image a few decimetres off the other mode); refine the best few on a fine grid on all of it.
+        # Screen every rival on the latest two updates' beams plus a spread-out share of the history (the
+        # recent beams forgive a rough image, the spread ones break the ties of a corridor); search a coarse
+        # grid of offsets round the best (a symmetry that holds only roughly puts the image a few decimetres
+        # off the other mode) on another share; refine the best few on a fine grid on all of it.
         recent = sum(len(r) for _, r in list(self.history)[-2:])
-        if len(rivals) > SCREEN_KEEP:
-            fits = self.history_fit(rivals, local[-recent:], ranges[-recent:])
-            rivals = rivals[np.argpartition(-fits, SCREEN_KEEP)[:SCREEN_KEEP]]
         step = max(1, len(ranges) // 32)
+        if len(rivals) > SCREEN_KEEP:
+            pick = np.r_[
+                np.arange(len(ranges) - recent, len(ranges)), np.arange(step // 2, len(ranges), step)
+            ]
+            screen = self.history_fit(rivals, local[pick], ranges[pick])
+            keep = np.argpartition(-screen, SCREEN_KEEP)[:SCREEN_KEEP]
+            rivals, screen = rivals[keep], screen[keep]
+        else:
+            screen = np.zeros(len(rivals))
+        n_off = len(self.coarse_offsets)
         coarse = _compose_grid(rivals, self.coarse_offsets)
-        fits = self.history_fit(coarse, local[::step], ranges[::step])
-        best = coarse[np.argsort(-fits)[: self.config.ambiguity_candidates]]
+        fits = self.history_fit(coarse, local[::step], ranges[::step]).reshape(len(rivals), n_off)
+        # Each image's best offset (ties go to the nearest: a corridor fits a shifted image as well on few
+        # beams); the best few images, each once, go on.
+        best_offset = np.argmax(fits - self.coarse_penalty, axis=1)
+        score = fits[np.arange(len(rivals)), best_offset] + 0.5 * screen  # the screen breaks ties
+        order = np.argsort(-score)[: self.config.ambiguity_candidates]
+        best = coarse.reshape(len(rivals), n_off, 3)[order, best_offset[order]]
         refined = _compose_grid(best, self.offsets)
         refined_fits = self.history_fit(refined, local, ranges)
         i = int(np.argmax(refined_fits))
