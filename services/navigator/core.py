@@ -514,7 +514,13 @@ class NavigatorCore:
         start = (self.pose[0], self.pose[1])
         path = None
         # All clutter first; then only what stayed put (a person's trail is not a wall); then the map alone.
-        for grid in (self._grid_with_clutter(), self._grid_with_clutter(persistent_only=True), self.grid):
+        # (Goals plan without the long static-clutter memory: a person who stood still a while is not a wall.)
+        grids = (
+            self._grid_with_clutter(static=False),
+            self._grid_with_clutter(True, static=False),
+            self.grid,
+        )
+        for grid in grids:
             path = plan(grid, start, (goal.x_m, goal.y_m), self.config.planner)
             if path is not None:
                 break
@@ -522,11 +528,11 @@ class NavigatorCore:
             path[0] = start
         return path
 
-    def _grid_with_clutter(self, persistent_only: bool = False) -> OccupancyGrid:
+    def _grid_with_clutter(self, persistent_only: bool = False, static: bool = True) -> OccupancyGrid:
         """The planning grid plus the unmapped sonar hits remembered; `persistent_only` keeps only cells hit
         over at least `clutter_persist_s` (static clutter rather than people walking by). Cells found
         persistent are remembered for `clutter_static_s` (a box on the floor stays where it is) and are in
-        both."""
+        both unless `static` is false."""
         horizon = self._now_ns - int(self.config.clutter_memory_s * 1e9)
         self._clutter = [(t, p) for t, p in self._clutter if t >= horizon]
         static_horizon = self._now_ns - int(self.config.clutter_static_s * 1e9)
@@ -546,7 +552,7 @@ class NavigatorCore:
                 self._static_clutter[int(k)] = (self._now_ns, (float(points[i, 0]), float(points[i, 1])))
             if persistent_only:
                 points = points[np.repeat(lasting, counts)]
-        if self._static_clutter:
+        if static and self._static_clutter:
             points = np.vstack([points, np.asarray([p for _, p in self._static_clutter.values()])])
         if not len(points):
             return self.grid
