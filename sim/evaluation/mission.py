@@ -69,6 +69,8 @@ class TargetResult:
         ""  # what the camera showed at the clicked pixel at the end (truth legend, or background)
     )
     miss_px: float = 0.0  # how far the robot's silhouette was from the clicked pixel (0 when covered)
+    converged_frac: float = 1.0  # share of the target's ticks the robot's localizer said it was converged
+    travelled_m: float = 0.0  # how far the robot really drove for it
 
 
 @dataclass
@@ -252,12 +254,19 @@ class Mission:
         stack.target(target, self.store)
         t0 = self.sim.t_s
         outcome, reason = "timeout", f"not reached within {timeout_s:.0f} s"
+        ticks = converged = 0
+        travelled_m, last = 0.0, (sx, sy)
         while self.sim.t_s - t0 < timeout_s:
             ended = [e for e in stack.events if e.target_id == target.target_id and e.kind in _FINAL]
             if ended:
                 outcome, reason = _FINAL[ended[0].kind], ended[0].text
                 break
             self.tick()
+            ticks += 1
+            converged += int(stack.last_pose is not None and stack.last_pose.converged)
+            here = self.sim.true_pose(robot_id)[:2]
+            travelled_m += math.hypot(here[0] - last[0], here[1] - last[1])
+            last = here
         elapsed = self.sim.t_s - t0
         x, y, _ = self.sim.true_pose(robot_id)
         seen = self.sim.render(cam_id)
@@ -282,6 +291,8 @@ class Mission:
             reason=reason,
             seen_at_pixel=self._legend.get(label, "background"),
             miss_px=0.0 if covered else nearest_label_pixel(robots_only.labels, mine, pixel),
+            converged_frac=converged / ticks if ticks else 1.0,
+            travelled_m=travelled_m,
         )
 
     # ---------------------------------------------------------------------------------------- measuring
@@ -539,6 +550,8 @@ def summarize(mission: Mission, clicks: dict, results: list[TargetResult], wall_
                 "reason": r.reason[:160],
                 "seen_at_pixel": r.seen_at_pixel,
                 "miss_px": round(r.miss_px, 1) if math.isfinite(r.miss_px) else None,
+                "converged_frac": round(r.converged_frac, 3),
+                "travelled_m": round(r.travelled_m, 2),
             }
             for r in results
         ],

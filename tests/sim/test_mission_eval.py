@@ -49,6 +49,7 @@ def test_short_mission_localizes_learns_a_table_and_intercepts_targets(tmp_path)
         if t["success"]:  # covered by the robot, or by a person standing in front of it
             assert t["seen_at_pixel"] == "robot:r1" or t["seen_at_pixel"].startswith("person:"), t
         assert (t["miss_px"] == 0) == t["success"], t
+        assert 0.0 <= t["converged_frac"] <= 1.0 and t["travelled_m"] >= 0.0, t
     assert result["sim_s"] >= 120
     assert report.exists() and report.stat().st_size > 10_000
 
