@@ -13,6 +13,7 @@ step a person advances by speed·dt unless a robot body is in its way — within
 body edges) in the corridor it is about to walk — or the step would bring it into contact with one; then
 it waits. After `SIDESTEP_AFTER_S` of waiting it steps sideways off its path (away from the robot, up to
 `SIDESTEP_MAX_M`, where the floor is free) and walks on, and rejoins its path once no robot is near it.
+A person still in the way after `GIVE_UP_S` goes another way: off stage until its next pass.
 No randomness: the same robot motion gives the same people. With no robot near, a person is exactly where
 the schedule says.
 """
@@ -132,6 +133,7 @@ class Pedestrians:
     SIDESTEP_MAX_M = 0.6  # ... by at most this much
     SIDESTEP_MPS = 0.5  # sideways walking speed (stepping aside and back)
     REJOIN_GAP_M = 0.3  # back onto the path once no robot body is this near the path point
+    GIVE_UP_S = 12.0  # in the way this long (no room to step round): go another way, off stage for this pass
 
     def __init__(self, world: World, clearance: Callable[[float, float], float]) -> None:
         self.walkers = [_Walker(p) for p in world.people]
@@ -176,6 +178,12 @@ class Pedestrians:
         # Wait: the schedule stands still; after a while step sideways where the floor is free.
         w.delay_s += dt_s
         w.waited_s += dt_s
+        if w.waited_s >= self.GIVE_UP_S:
+            w.delay_s = (
+                t_next_s - _pass_end_s(p, t_next_s - w.delay_s) - 1e-6
+            )  # the schedule jumps to the pause
+            w.xy, w.offset_m, w.goal_offset_m, w.waited_s = None, 0.0, 0.0, 0.0
+            return
         here = person_pose(p, t_next_s - w.delay_s)
         if here is None:
             return
@@ -287,6 +295,13 @@ class Pedestrians:
             if g_new < self.CONTACT_GAP_M and g_new < math.hypot(bx - old[0], by - old[1]) - br - radius_m:
                 return False
         return offset_m == 0.0 or self._clearance(new[0], new[1]) >= radius_m
+
+
+def _pass_end_s(person: Person, t_s: float) -> float:
+    """The end (on the schedule) of the pass `person` walks at schedule time `t_s`."""
+    cycle_s = pass_duration_s(person) + person.pause_s
+    k = math.floor((t_s - person.start_s) / cycle_s) if cycle_s > 0 else 0
+    return person.start_s + k * cycle_s + pass_duration_s(person)
 
 
 def _toward(value: float, goal: float, step: float) -> float:

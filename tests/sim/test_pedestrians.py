@@ -108,3 +108,19 @@ def test_same_seed_and_commands_give_identical_people() -> None:
     a, b = run(), run()
     assert a == b
     assert a != [person_position(person, 0.1 * (k + 1)) for k in range(200)], "the robot did interfere"
+
+
+def test_person_with_no_room_to_step_round_goes_another_way_then_walks_its_next_pass() -> None:
+    corridor = ((1.0, 0.3), (9.0, 0.3))  # along the south wall: no room beside the robot
+    person = Person(name="p", path=corridor, speed_mps=1.0, start_s=0.0, pause_s=3.0)
+    world = _world((4.0, 0.3, 0.0), person).model_copy(
+        update={"outline": ((0, 0), (10, 0), (10, 0.75), (0, 0.75))}
+    )
+    sim = Simulation(world, seed=0)
+    sim.step(10.0)
+    assert "p" in sim.people() and _gap_m(sim, "p") >= 0.04, "waits in front of the robot"
+    sim.step(6.0)  # 12 s of waiting
+    assert "p" not in sim.people(), "gave up this pass"
+    sim.step(4.0)
+    x, y = sim.people()["p"]
+    assert x > 4.5 and y == 0.3, "the next pass walks back from the far end"
