@@ -347,8 +347,9 @@ class NavigatorCore:
         self.memory.record_table(xy, answered)
 
     def table_probes(self, max_n: int) -> list[tuple[float, float]]:
-        """Ground points worth asking the cameras' tables about (visited, not yet asked)."""
-        return self.memory.probe_points(max_n)
+        """Ground points worth asking the cameras' tables about: visited a few seconds ago and not asked yet,
+        or lacked when last asked a while ago (the tables keep learning)."""
+        return self.memory.probe_points(max_n, self._now_ns)
 
     @property
     def goal(self) -> Goal | None:
@@ -526,7 +527,19 @@ class NavigatorCore:
                 break
         if path is not None:
             path[0] = start
+            self._end_at_goal(path, (goal.x_m, goal.y_m))
         return path
+
+    def _end_at_goal(self, path: list[tuple[float, float]], goal_xy: tuple[float, float]) -> None:
+        """The planner ends a path at the free cell centre nearest the goal (on a grid with clutter, up to
+        `snap_m` away; within one cell, the path was the start alone): finish it at the goal itself when
+        the map allows the last stretch, so the robot gets within the tolerance (avoidance still stops it
+        short of whatever stands there)."""
+        end = path[-1]
+        if len(path) > 1 and math.hypot(end[0] - goal_xy[0], end[1] - goal_xy[1]) < 1e-3:
+            return
+        if self.grid.segment_traversable(np.asarray(end), np.asarray(goal_xy)):
+            path.append(goal_xy)
 
     def _grid_with_clutter(self, persistent_only: bool = False, static: bool = True) -> OccupancyGrid:
         """The planning grid plus the unmapped sonar hits remembered; `persistent_only` keeps only cells hit

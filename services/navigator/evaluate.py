@@ -7,7 +7,8 @@ What it feeds the core, and what stands in for other parts (stated in the JSON t
   its own), so this measures planning and driving, not the table.
 
 Scenarios:
-- goals: N random goals on free floor reachable on the inflated map, one after another; success when the
+- goals: N random goals on free floor reachable on the inflated map (the other robots, parked where they
+  start, drawn on it), one after another; success when the
   core raises GOAL_REACHED within 3x the shortest-path time + 20 s; time ratio = time taken / (shortest
   path on the inflated grid / cruise speed).
 - wander: exploration for M sim-minutes per world; `stall_events` counts rising edges of the simulated
@@ -147,6 +148,13 @@ def eval_goals(world: str, n_goals: int, seed: int, config: NavigatorConfig) -> 
     rng = np.random.default_rng([seed, 8])
     shortest_cfg = PlannerConfig(clearance_weight=0.0)
     xmin, ymin, xmax, ymax = run.prior_map.bounds()
+    # The other robots stand where they start: a goal is reachable only where the inflated map keeps its
+    # clearance from their bodies too (until session 4 goals were drawn inside a parked robot's body).
+    parked = [
+        (*run.sim.true_pose(rid)[:2], run.sim.robot(rid).model.radius_m + run.core.grid.inflation_m)
+        for rid in run.sim.robot_ids
+        if rid != run.robot_id
+    ]
     reached, ratios, outcomes = 0, [], []
     for _ in range(3):
         run.tick()
@@ -155,6 +163,8 @@ def eval_goals(world: str, n_goals: int, seed: int, config: NavigatorConfig) -> 
         for _ in range(1000):
             gx, gy = float(rng.uniform(xmin, xmax)), float(rng.uniform(ymin, ymax))
             if not run.core.grid.is_traversable(np.array([[gx, gy]]))[0] or not run.sim.is_free(gx, gy):
+                continue
+            if any(math.hypot(gx - px, gy - py) < keep for px, py, keep in parked):
                 continue
             if math.hypot(gx - x0, gy - y0) < 1.0:
                 continue

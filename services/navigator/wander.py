@@ -43,6 +43,9 @@ class WanderConfig:
     edge_weight: float = 0.0  # extra utility for cells bordering swept floor or walls (sweeps without holes)
     hidden_discount: float = 0.9  # how much less unvisited floor is worth amid floor no table answers
     hidden_radius_m: float = 0.9  # ... judged over this radius
+    probe_delay_s: float = 5.0  # ask the tables about visited floor only this long after the visit (they
+    # learn from the camera's sightings with a delay: asked at once, a visible cell reads as out of view)
+    reprobe_s: float = 20.0  # ask again about floor the tables lacked this long ago (they keep learning)
     lane_every: int = 0  # >0: only every n-th row of cells is a target (boustrophedon lanes); 0: any cell
     rechoose_s: float = 6.0  # choose again at least this often
     blacklist_s: float = 20.0  # a cell the robot could not reach is skipped this long
@@ -92,6 +95,8 @@ class ExplorationMemory:
         self.cols = int(math.ceil(cols * grid.resolution_m / self.cell_m))
         self.visits = np.zeros((self.rows, self.cols), np.int32)
         self.table_known = np.zeros((self.rows, self.cols), np.int8)  # -1 lacked, 0 not asked, 1 answered
+        self._visited_ns = np.full((self.rows, self.cols), -1, np.int64)  # first seen visited by probe_points
+        self._asked_ns = np.full((self.rows, self.cols), -1, np.int64)  # last asked by probe_points
         jj, ii = np.meshgrid(np.arange(self.cols), np.arange(self.rows))
         self._centres = np.stack(
             [grid.xmin_m + (jj + 0.5) * self.cell_m, grid.ymin_m + (ii + 0.5) * self.cell_m], axis=-1
@@ -170,8 +175,9 @@ class ExplorationMemory:
 
     def hidden_share(self) -> np.ndarray:
         """(rows, cols) share of the asked cells within `hidden_radius_m` that no camera's table answered (0
-        where none was asked): floor likely out of every camera's view."""
-        if not (self.table_known != 0).any():
+        where none was asked, and everywhere while no table answered anything: a table that has not learned
+        yet says nothing about what its camera sees): floor likely out of every camera's view."""
+        if not (self.table_known == 1).any():
             return np.zeros(self.visits.shape)
         k = _disk(self.config.hidden_radius_m / self.cell_m).astype(np.float64)
         asked = ndimage.convolve((self.table_known != 0).astype(np.float64), k, mode="constant")
@@ -185,9 +191,27 @@ class ExplorationMemory:
         n = int(mask.sum())
         return float((self.visits[mask] > 0).sum() / n) if n else 0.0
 
-    def probe_points(self, max_n: int) -> list[tuple[float, float]]:
-        """Visited cells no table has been asked about yet: ground points worth a ground→pixel lookup."""
-        rr, cc = np.nonzero((self.visits > 0) & (self.table_known == 0) & self.coverable)
+    def probe_points(self, max_n: int, stamp_ns: int | None = None) -> list[tuple[float, float]]:
+        """Ground points worth a ground→pixel lookup: visited cells no table has been asked about, oldest
+        visit first, then cells the tables lacked when last asked, longest ago first. With `stamp_ns` (the
+        sensor time), a cell is first asked `probe_delay_s` after it was visited and asked again
+        `reprobe_s` after a table lacked it; without, at once and once."""
+        visited = (self.visits > 0) & self.coverable
+        if stamp_ns is None:
+            fresh = visited & (self.table_known == 0)
+            rr, cc = np.nonzero(fresh)
+        else:
+            self._visited_ns[visited & (self._visited_ns < 0)] = stamp_ns
+            delay_ns = int(self.config.probe_delay_s * 1e9)
+            fresh = visited & (self.table_known == 0) & (self._visited_ns <= stamp_ns - delay_ns)
+            again = (self.table_known == -1) & (self._asked_ns <= stamp_ns - int(self.config.reprobe_s * 1e9))
+            rr, cc = np.nonzero(fresh)
+            order = np.argsort(self._visited_ns[rr, cc], kind="stable")
+            r2, c2 = np.nonzero(again)
+            order2 = np.argsort(self._asked_ns[r2, c2], kind="stable")
+            rr = np.concatenate([rr[order], r2[order2]])[:max_n]
+            cc = np.concatenate([cc[order], c2[order2]])[:max_n]
+            self._asked_ns[rr, cc] = stamp_ns
         centres = self.centres()
         return [
             (float(centres[r, c, 0]), float(centres[r, c, 1]))

@@ -91,3 +91,41 @@ def test_unlocalized_wander_is_reactive_and_still_moves() -> None:
     assert body.distance_m > 3.0 and body.stalls == 0
     assert all(not r.state.path for r in results)
     assert float(np.sum(core.memory.visits)) == 0.0, "an unconverged pose does not count as a visit"
+
+
+def test_visited_floor_is_asked_about_only_after_the_tables_had_time_to_learn_it() -> None:
+    memory, _ = _explorer()
+    xy = (6.0, 1.0)
+    memory.mark_visited(xy)
+    t0 = 10_000_000_000
+    assert memory.probe_points(10, t0) == []
+    assert memory.probe_points(10, t0 + int(0.5 * memory.config.probe_delay_s * 1e9)) == []
+    later = memory.probe_points(10, t0 + int(memory.config.probe_delay_s * 1e9))
+    assert memory.cell_of(xy) in [memory.cell_of(p) for p in later]
+
+
+def test_floor_the_tables_lacked_is_asked_again_until_they_answer() -> None:
+    memory, _ = _explorer()
+    xy = (6.0, 1.0)
+    memory.mark_visited(xy)
+    assert memory.probe_points(10, 0) == []  # visited just now
+    t0 = int(memory.config.probe_delay_s * 1e9)
+    cell = memory.cell_of(xy)
+    assert cell in [memory.cell_of(p) for p in memory.probe_points(10, t0)]
+    memory.record_table(xy, answered=False)  # the table had not learned it yet
+    assert cell not in [memory.cell_of(p) for p in memory.probe_points(10, t0 + 1_000_000_000)]
+    again = t0 + int(memory.config.reprobe_s * 1e9)
+    assert cell in [memory.cell_of(p) for p in memory.probe_points(10, again)]
+    memory.record_table(xy, answered=True)
+    assert memory.need()[cell] == 0.0
+    assert cell not in [memory.cell_of(p) for p in memory.probe_points(10, again * 3)]
+
+
+def test_no_floor_counts_as_hidden_while_no_table_has_answered_anything() -> None:
+    memory, _ = _explorer()
+    centres = memory.centres()
+    for xy in centres[centres[..., 0] < 3.0]:
+        memory.record_table((float(xy[0]), float(xy[1])), answered=False)
+    assert not memory.hidden_share().any()
+    memory.record_table((1.0, 4.5), answered=True)
+    assert memory.hidden_share().max() > 0.5
