@@ -94,7 +94,8 @@ def test_unlocalized_wander_is_reactive_and_still_moves() -> None:
 
 
 def test_visited_floor_is_asked_about_only_after_the_tables_had_time_to_learn_it() -> None:
-    memory, _ = _explorer()
+    grid = rasterize(ROOMS, 0.1, ROBOT.radius_m + 0.1)
+    memory = ExplorationMemory(grid, WanderConfig(probe_delay_s=5.0))
     xy = (6.0, 1.0)
     memory.mark_visited(xy)
     t0 = 10_000_000_000
@@ -105,7 +106,8 @@ def test_visited_floor_is_asked_about_only_after_the_tables_had_time_to_learn_it
 
 
 def test_floor_the_tables_lacked_is_asked_again_until_they_answer() -> None:
-    memory, _ = _explorer()
+    grid = rasterize(ROOMS, 0.1, ROBOT.radius_m + 0.1)
+    memory = ExplorationMemory(grid, WanderConfig(probe_delay_s=5.0))
     xy = (6.0, 1.0)
     memory.mark_visited(xy)
     assert memory.probe_points(10, 0) == []  # visited just now
