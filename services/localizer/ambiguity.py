@@ -125,9 +125,12 @@ class Ambiguity:
         sensor_odom = np.concatenate([s for s, _ in self.history])
         ranges = np.concatenate([r for _, r in self.history])
         local = _relative_many(odom_now, sensor_odom)  # each history beam in the robot frame now
+        step = max(1, len(ranges) // 32)
         main = np.asarray(main_pose, dtype=np.float64)[None, :]
+        # The estimate gets the same search round it as each rival gets (below): the best of many poses
+        # fits a noisy history better than one pose does, so an unsearched estimate loses to its images.
+        main_fit = float(np.max(self._refined(main, local, ranges, step)[1]))
         rivals = self.images(main_pose)
-        main_fit = float(self.history_fit(main, local, ranges)[0])
         if not len(rivals):
             return Verdict(main_fit, 0.0, main_pose, len(ranges))
         # Screen every rival on the latest two updates' beams plus a spread-out share of the history (the
@@ -135,7 +138,6 @@ class Ambiguity:
         # grid of offsets round the best (a symmetry that holds only roughly puts the image a few decimetres
         # off the other mode) on another share; refine the best few on a fine grid on all of it.
         recent = sum(len(r) for _, r in list(self.history)[-2:])
-        step = max(1, len(ranges) // 32)
         if len(rivals) > SCREEN_KEEP:
             pick = np.r_[
                 np.arange(len(ranges) - recent, len(ranges)), np.arange(step // 2, len(ranges), step)
@@ -145,20 +147,36 @@ class Ambiguity:
             rivals, screen = rivals[keep], screen[keep]
         else:
             screen = np.zeros(len(rivals))
+        poses, fits = self._refined(rivals, local, ranges, step, screen, self.config.ambiguity_candidates)
+        i = int(np.argmax(fits))
+        p = poses[i]
+        return Verdict(main_fit, float(fits[i]), (float(p[0]), float(p[1]), float(p[2])), len(ranges))
+
+    def _refined(
+        self,
+        poses: np.ndarray,
+        local: np.ndarray,
+        ranges: np.ndarray,
+        step: int,
+        bonus: np.ndarray | None = None,
+        keep: int = 1,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Search round each pose: its best coarse offset on every `step`-th history beam (ties go to the
+        nearest: a corridor fits a shifted pose as well on few beams), then the best `keep` poses (by that fit
+        plus half of `bonus`) on the fine grid on all beams; the fine poses and their history fits."""
         n_off = len(self.coarse_offsets)
-        coarse = _compose_grid(rivals, self.coarse_offsets)
-        fits = self.history_fit(coarse, local[::step], ranges[::step]).reshape(len(rivals), n_off)
-        # Each image's best offset (ties go to the nearest: a corridor fits a shifted image as well on few
-        # beams); the best few images, each once, go on.
+        coarse = _compose_grid(poses, self.coarse_offsets)
+        fits = self.history_fit(coarse, local[::step], ranges[::step]).reshape(len(poses), n_off)
         best_offset = np.argmax(fits - self.coarse_penalty, axis=1)
-        score = fits[np.arange(len(rivals)), best_offset] + 0.5 * screen  # the screen breaks ties
-        order = np.argsort(-score)[: self.config.ambiguity_candidates]
-        best = coarse.reshape(len(rivals), n_off, 3)[order, best_offset[order]]
+        score = fits[np.arange(len(poses)), best_offset]
+        if bonus is not None:
+            score = score + 0.5 * bonus  # the screen breaks ties
+        order = np.argsort(-score)[:keep]
+        best = coarse.reshape(len(poses), n_off, 3)[order, best_offset[order]]
+        if keep == 1 and bonus is None:
+            best = np.concatenate([poses[:1], best])  # the pose itself stays a candidate
         refined = _compose_grid(best, self.offsets)
-        refined_fits = self.history_fit(refined, local, ranges)
-        i = int(np.argmax(refined_fits))
-        p = refined[i]
-        return Verdict(main_fit, float(refined_fits[i]), (float(p[0]), float(p[1]), float(p[2])), len(ranges))
+        return refined, self.history_fit(refined, local, ranges)
 
     def history_fit(self, poses: np.ndarray, local: np.ndarray, ranges: np.ndarray) -> np.ndarray:
         """Share of history beams (sonar poses `local` in the current robot frame) each pose explains."""

@@ -235,11 +235,21 @@ class Localizer:
         self.stats.updates += 1
         if self.ambiguity is not None:
             self.ambiguity.record(now, mounts, ranges)
-        notices = self._assess(est, mounts, ranges)
+        notices = self._assess(est, mounts, ranges, self._jump_m(est, delta))
         self.last_estimate = est
         return self.pose_message(stamp_ns, est), [n for n in notices if n is not None]
 
-    def _assess(self, est: Estimate, mounts: np.ndarray, ranges: np.ndarray) -> list[Notice | None]:
+    def _jump_m(self, est: Estimate, odom_delta: Pose2) -> float:
+        """How far the estimate landed from the previous one carried by the odometry since."""
+        last = self.last_estimate
+        if last is None:
+            return 0.0
+        x, y, _ = compose((last.x_m, last.y_m, last.theta_rad), odom_delta)
+        return math.hypot(est.x_m - x, est.y_m - y)
+
+    def _assess(
+        self, est: Estimate, mounts: np.ndarray, ranges: np.ndarray, jump_m: float = 0.0
+    ) -> list[Notice | None]:
         """Update fit, confidence and the converged flag; relocalize after being lost for long."""
         c = self.config
         pose = np.array([[est.x_m, est.y_m, est.theta_rad]])
@@ -252,6 +262,9 @@ class Localizer:
         tight = std_xy <= c.converge_max_std_xy_m and std_th <= c.converge_max_std_theta_rad
         notices: list[Notice | None] = []
         self.held_updates = self.held_updates + 1 if self.confidence >= c.converge_confidence and tight else 0
+        jumped = c.lose_jump_m is not None and jump_m > c.lose_jump_m
+        if jumped:
+            self.held_updates = 0  # a mode that just took over has to hold first
         unambiguous, rival_leads = self._ambiguity_test(est)
         if not self.converged and self.held_updates >= c.converge_hold_updates:
             if unambiguous:
@@ -264,6 +277,8 @@ class Localizer:
                 self.stats.ambiguous_holds += 1
         elif self.converged and (self.confidence < c.lose_confidence or not tight):
             notices.append(self._set_converged(False, f"lost (confidence {self.confidence:.2f})"))
+        elif self.converged and jumped:
+            notices.append(self._set_converged(False, f"lost (the estimate jumped {jump_m:.1f} m)"))
         elif self.converged and rival_leads:
             notices.append(self._set_converged(False, "lost (another pose explains the recent sonar better)"))
         if rival_leads and self.updates_since_takeover >= c.ambiguity_min_history:

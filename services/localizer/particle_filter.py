@@ -79,6 +79,11 @@ class FilterConfig(BaseModel):
     # Free space and the estimate.
     free_clearance_m: float = Field(default=0.0, ge=0, description="uniform samples keep this far from walls")
     estimate_radius_m: float = Field(default=0.5, gt=0)
+    estimate_centre: Literal["best_particle", "heaviest_cell"] = Field(
+        default="best_particle",
+        description="centre the estimate on the most probable particle (the method's), or on the most "
+        "probable particle of the heaviest estimate_radius_m cell (one lucky particle is not a mode)",
+    )
     # Around the filter (localizer.py): when to update, convergence, kidnap handling.
     sonar_set: Literal["front", "all"] = Field(
         default="front", description="the 8 front sonars (the method's), or the rear ring as well"
@@ -105,6 +110,12 @@ class FilterConfig(BaseModel):
     lose_confidence: float = Field(default=0.25, ge=0, le=1)
     converge_max_std_xy_m: float = Field(default=0.25, gt=0)
     converge_max_std_theta_rad: float = Field(default=0.25, gt=0)
+    lose_jump_m: float | None = Field(
+        default=None,
+        gt=0,
+        description="the flag drops when the estimate lands this far from where odometry carried it "
+        "(another mode took over); None = off",
+    )
     relocalize_lost_updates: int = Field(
         default=0, ge=0, description="re-spread after this many poor fits; 0 = off"
     )
@@ -157,6 +168,9 @@ PROFILES: dict[str, dict[str, object]] = {
         "free_clearance_m": 0.15,
         "converge_hold_updates": 3,
         "ambiguity_test": True,
+        "ambiguity_replace_margin": 0.1,
+        "estimate_centre": "heaviest_cell",
+        "lose_jump_m": 0.5,
     },
 }
 
@@ -314,8 +328,9 @@ class ParticleFilter:
 
     # ---------------------------------------------------------------------------------------- estimate
     def estimate(self) -> Estimate:
-        """Probability-weighted mean of the particles within estimate_radius_m of the most probable one."""
-        best = self.particles[int(np.argmax(self.weights))]
+        """Probability-weighted mean of the particles within estimate_radius_m of the centre: the most probable
+        particle, or (estimate_centre = heaviest_cell) the most probable one of the heaviest cell."""
+        best = self.particles[self._centre_index()]
         d2 = (self.particles[:, 0] - best[0]) ** 2 + (self.particles[:, 1] - best[1]) ** 2
         near = d2 <= self.config.estimate_radius_m**2
         p, w = np.compress(near, self.particles, axis=0), np.compress(near, self.weights)
@@ -329,6 +344,16 @@ class ParticleFilter:
         resid = np.column_stack([p[:, 0] - x, p[:, 1] - y, wrap(p[:, 2] - theta)])
         cov = np.einsum("ni,n,nj->ij", resid, w, resid)
         return Estimate(x, y, theta, cov, min(1.0, mass))
+
+    def _centre_index(self) -> int:
+        if self.config.estimate_centre == "best_particle":
+            return int(np.argmax(self.weights))
+        cell_m = self.config.estimate_radius_m
+        ix = np.floor(self.particles[:, 0] / cell_m).astype(np.int64)
+        iy = np.floor(self.particles[:, 1] / cell_m).astype(np.int64)
+        cells, which = np.unique(ix * 1_000_003 + iy, return_inverse=True)
+        heaviest = int(np.argmax(np.bincount(which, weights=self.weights, minlength=len(cells))))
+        return int(np.argmax(np.where(which == heaviest, self.weights, -1.0)))
 
     # ---------------------------------------------------------------------------------------- resample
     def resample(self) -> None:

@@ -104,6 +104,26 @@ def test_localizer_recovers_after_the_robot_is_carried_elsewhere():
     assert track[-1][1] < 0.2
 
 
+def test_flag_drops_when_the_estimate_jumps_to_another_mode():
+    """A converged estimate that lands far from where odometry carried it is a new mode, not a track."""
+    loc = make_localizer("default", seed=1)
+    bot = SyntheticRobot(ROBOT, 1, start=(1.5, 1.2, 0.0))
+    drive(loc, bot, 150)
+    assert loc.converged
+    pf = loc.filter
+    pf.particles[:, 0] += 1.0  # the whole belief moves 1 m in one update
+    log: list = []
+    for _ in range(40):
+        odom, sonar = bot.step(0.0, 0.0)
+        log.extend(loc.on_odometry(odom))
+        est, more = loc.on_sonar(sonar)
+        log.extend(more)
+        if est is not None:
+            break
+    assert any(n.kind is EventKind.LOCALIZATION_LOST and "jumped" in n.text for n in log)
+    assert not loc.converged
+
+
 def _odom(stamp_ns: int, x: float, y: float, th: float) -> Odometry:
     return Odometry(stamp_ns=stamp_ns, robot_id="r1", x_m=x, y_m=y, theta_rad=th, v_mps=0.0, omega_radps=0.0)
 

@@ -124,6 +124,22 @@ def test_estimate_is_the_weighted_mean_of_particles_near_the_most_probable():
     assert est.covariance[0, 0] > 0 and est.covariance.shape == (3, 3)
 
 
+def test_heaviest_cell_estimate_is_not_pulled_to_one_lucky_particle():
+    """A crowd of moderately weighted particles is the mode, not the single best one far from it."""
+    rng = np.random.default_rng(3)
+    crowd = np.column_stack(
+        [rng.normal(2.0, 0.05, 200), rng.normal(1.5, 0.05, 200), rng.normal(0, 0.02, 200)]
+    )
+    particles = np.vstack([crowd, [[6.0, 4.5, 1.0]]])
+    weights = np.r_[np.full(200, 0.9 / 200), 0.1]
+    for centre, near in (("best_particle", (6.0, 4.5)), ("heaviest_cell", (2.0, 1.5))):
+        pf = make_filter("paper", estimate_centre=centre)
+        pf.particles, pf.weights = particles.copy(), weights.copy()
+        est = pf.estimate()
+        assert math.hypot(est.x_m - near[0], est.y_m - near[1]) < 0.1, centre
+    assert est.mass > 0.85
+
+
 def test_estimate_heading_averages_across_the_wrap_at_pi():
     pf = make_filter("paper")
     pf.particles = np.array([[2.0, 1.0, math.pi - 0.05], [2.0, 1.0, -math.pi + 0.05]])
