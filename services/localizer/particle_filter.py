@@ -165,6 +165,7 @@ PROFILES: dict[str, dict[str, object]] = {
         "resampler": "systematic",
         "recovery": "augmented",
         "relocalize_lost_updates": 15,
+        "relocalize_fit": 0.45,
         "free_clearance_m": 0.15,
         "converge_hold_updates": 3,
         "ambiguity_test": True,
