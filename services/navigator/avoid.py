@@ -37,6 +37,9 @@ class AvoidConfig:
     closing_range_m: float = 3.5  # ... while the gap is shorter than this
     watch_margin_m: float = 0.35  # the corridor watched for things coming at the robot is this much wider
     mapped_stop_gap_m: float = 0.1  # stop gap for a wall the map explains (the plan already keeps off it)
+    mapped_influence_m: float = 0.2  # a wall the map explains steers the robot away only this close ...
+    lane_mapped_influence_m: float = 0.05  # ... and on a wander lane (4 cm from the wall) only this close: at
+    # 0.2 m the wall beside an outer lane pushed it 3-5 cm off, and the floor strip along the wall out of reach
     explain_tolerance_m: float = 0.1  # a reading this much shorter than the mapped surface is not the map's
     approach_window_s: float = 0.8  # an unmapped reading's range is fitted over this window ...
     approach_min_mps: float = 0.4  # ... and something closing faster than this on its own is approaching
@@ -226,7 +229,10 @@ def avoid(
         dx = np.maximum(np.maximum(x - robot.length_front_m, -robot.length_rear_m - x), 0.0)
         dy = np.maximum(np.abs(y) - 0.5 * robot.width_m, 0.0)
         d = np.hypot(dx, dy)
-        near = (d < config.influence_m) & (x > robot.length_front_m)  # not walls alongside
+        reach = np.full(len(d), config.influence_m)
+        if mapped is not None and len(mapped) == len(d):
+            reach = np.where(mapped, config.mapped_influence_m, reach)
+        near = (d < reach) & (x > robot.length_front_m)  # not walls alongside
         if near.any():
             push = (1.0 - d[near] / config.influence_m) * -np.sign(y[near] + 1e-9)
             steer = config.steer_gain_radps * float(push[np.argmax(np.abs(push))])

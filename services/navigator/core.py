@@ -389,12 +389,15 @@ class NavigatorCore:
             front, front_mapped = self.sonar.points_mapped(now)
             watched = watch_gap(front[~front_mapped], self.robot, self.config.avoid)  # walls do not walk
             closing = self.sonar.closing_mps(watched, now, self.limiter.v_mps, self.limiter.omega_radps)
+            avoid_cfg = self.config.avoid
+            if behaviour is NavMode.WANDER and self.explorer.on_lane(self._wander_cell):
+                avoid_cfg = replace(avoid_cfg, mapped_influence_m=avoid_cfg.lane_mapped_influence_m)
             result = avoid(
                 v,
                 w,
                 front,
                 self.robot,
-                self.config.avoid,
+                avoid_cfg,
                 turn_when_blocked=False,
                 closing_mps=closing,
                 mapped=front_mapped,

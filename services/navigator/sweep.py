@@ -71,6 +71,10 @@ class SweepExplorer:
         self.lane_clearance_m = clearance
         self.swept = np.zeros(len(self.samples), bool)
         self._beside = _beside(self.samples, self.piece, config.lane_spacing_m)
+        if self._face_distance is not None and len(self.samples) and config.lane_push_m > 0:
+            _push_out(
+                self.samples, self.piece, self._beside, self._face_distance, clearance, config.lane_push_m
+            )
         self._xy: tuple[float, float] | None = None
         self._blocked_until = np.zeros(len(self.samples), np.int64)
         self._approach = self._approach_cells()
@@ -442,6 +446,40 @@ def _stretch_ends(
             n = int(np.argmin(ok)) if not ok.all() else len(ok)
             if n > 0:
                 samples[end] = cand[n - 1]
+
+
+def _push_out(
+    samples: np.ndarray,
+    piece: np.ndarray,
+    beside: np.ndarray,
+    distance: Callable[[np.ndarray], np.ndarray],
+    clearance_m: float,
+    max_m: float,
+) -> None:
+    """Move each lane piece with no lane beside it on one side (the outer lanes) across toward that side,
+    as a whole and up to `max_m`, as far as the exact distance to the walls still keeps `clearance_m`: the
+    raster lays the outer lanes up to a fine cell short of it, and the strip of floor along the wall then
+    stays just out of the body's reach."""
+    multi = [k for k in np.unique(piece) if (piece == k).sum() >= 2]
+    if not multi:
+        return
+    idx = np.nonzero(piece == multi[0])[0]
+    d = samples[idx[-1]] - samples[idx[0]]
+    d = d / max(float(np.hypot(*d)), 1e-9)
+    normal = np.array([-d[1], d[0]])
+    steps = np.linspace(0.0, max_m, 11)[1:]
+    n = len(samples)
+    for k in np.unique(piece):
+        idx = np.nonzero(piece == k)[0]
+        for side, sign in ((0, -1.0), (1, 1.0)):
+            if (beside[idx, side] < n).any() or not (beside[idx, 1 - side] < n).any():
+                continue  # a lane beside it on that side somewhere (or none on either: a lone piece)
+            shift = sign * steps[:, None] * normal
+            # The whole piece moves by the step its tightest sample allows: lanes stay straight.
+            ok = np.stack([distance(samples[idx] + s) >= clearance_m for s in shift])
+            m = int(np.argmin(ok.all(axis=1))) if not ok.all() else len(steps)
+            if m > 0:
+                samples[idx] += shift[m - 1]
 
 
 def _runs(todo: np.ndarray, piece: np.ndarray) -> list[tuple[int, int]]:

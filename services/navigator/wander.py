@@ -55,6 +55,7 @@ class WanderConfig:
     lane_margin_m: float = 0.04  # lanes keep the robot radius plus this from the walls
     lane_wall_extra_m: float = 0.06  # interior walls (lines on the map) count this much nearer for lanes
     lane_sample_m: float = 0.2  # lane progress is tracked at points this far apart
+    lane_push_m: float = 0.05  # outer lanes move up to this far out, to the exact clearance (sweep._push_out)
     lane_passed_m: float = 0.2  # a lane point is swept once the robot's centre passes this close
     lane_end_m: float = 0.04  # a lane is done when the robot's centre is this close to its end
     lane_turn_cost_m: float = 1.4  # travel-cost equivalent of turning round (π rad), to and onto a lane

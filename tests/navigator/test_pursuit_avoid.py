@@ -130,3 +130,18 @@ def test_guard_forbids_driving_into_a_close_unmapped_reading_but_allows_backing_
     assert guard(-0.1, ahead, ROBOT, AvoidConfig()) == -0.1
     beside_far = np.array([[0.1, 0.6]])
     assert guard(0.3, beside_far, ROBOT, AvoidConfig()) == 0.3
+
+
+def test_on_a_lane_a_mapped_wall_steers_the_robot_away_only_when_it_is_nearly_touching() -> None:
+    lane = AvoidConfig(mapped_influence_m=AvoidConfig().lane_mapped_influence_m)
+    pts = _points({1: 0.25})
+    mapped = np.ones(len(pts), bool)
+    unmapped = avoid(0.3, 0.0, pts, ROBOT, lane, turn_when_blocked=False)
+    wall = avoid(0.3, 0.0, pts, ROBOT, lane, turn_when_blocked=False, mapped=mapped)
+    off_lane = avoid(0.3, 0.0, pts, ROBOT, AvoidConfig(), turn_when_blocked=False, mapped=mapped)
+    assert (
+        abs(unmapped.omega_radps) > 0.1 and abs(wall.omega_radps) < 1e-9 and abs(off_lane.omega_radps) > 0.1
+    )
+    close = _points({2: 0.08})
+    touching = avoid(0.3, 0.0, close, ROBOT, lane, turn_when_blocked=False, mapped=np.ones(len(close), bool))
+    assert touching.omega_radps < -0.1

@@ -47,6 +47,16 @@ def test_lanes_span_the_room_at_the_lane_clearance_and_spacing() -> None:
     assert samples[:, 0].min() <= clearance + 0.1 and samples[:, 0].max() >= 4.0 - clearance - 0.1
 
 
+def test_outer_lanes_lie_at_the_exact_lane_clearance_from_the_walls() -> None:
+    core = NavigatorCore(ROOM, ROBOT, NavigatorConfig())
+    samples, clearance = core.explorer.samples, core.explorer.lane_clearance_m
+    d = distance_to_segments(samples, ROOM.segments())
+    assert (d >= clearance - 1e-6).all()
+    # The first and last lanes (along x) sit at the clearance, not a raster cell short of it: the strip of
+    # floor by the wall is then within the body's reach.
+    assert abs(samples[:, 1].min() - clearance) < 0.006 and abs(3.0 - samples[:, 1].max() - clearance) < 0.006
+
+
 def _body_coverage(trajectory: list[tuple[float, float]], margin_m: float) -> float:
     """Share of the floor a body keeping `margin_m` off the walls could pass over (within radius of a centre
     with clearance radius + margin) that it did pass over."""

@@ -71,7 +71,9 @@ def test_uturns_cut_the_time_spent_turning_in_place_at_lane_ends() -> None:
     turning_on, driven_on = _turning_in_place_s(on, 60.0)
     turning_off, driven_off = _turning_in_place_s(off, 60.0)
     assert turning_on < 0.75 * turning_off, (turning_on, turning_off)
-    assert driven_on > driven_off + 1.0, (driven_on, driven_off)
+    # (The margin was 1 m until session 4: lanes no longer slow for the mapped wall beside them, which
+    # helps stop-turn-go as much as U-turns, so the gap narrowed to ~0.6 m in this room.)
+    assert driven_on > driven_off + 0.3, (driven_on, driven_off)
 
 
 def _board_still_blocks(static_s: float) -> bool:
