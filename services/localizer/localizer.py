@@ -309,7 +309,10 @@ class Localizer:
         if self.verdict is None:
             return False, False
         unambiguous = len(amb.history) >= c.ambiguity_min_history and self.verdict.lead >= c.ambiguity_margin
-        return unambiguous, self.verdict.lead <= -c.ambiguity_replace_margin
+        # A tracked pose needs a clearer rival to give way: in company (other robots, people in sonar view)
+        # an image of the right pose leads it by up to ~0.07 now and then.
+        margin = c.ambiguity_replace_margin_converged if self.converged else c.ambiguity_replace_margin
+        return unambiguous, self.verdict.lead <= -margin
 
     def _take_over_rival(self) -> None:
         """Move a share of the belief next to the rival pose (a wrong mode gets replaced)."""

@@ -135,6 +135,9 @@ class FilterConfig(BaseModel):
     ambiguity_replace_margin: float = Field(
         default=0.05, ge=0, le=1, description="a rival leading by this takes over part of the belief"
     )
+    ambiguity_replace_margin_converged: float = Field(
+        default=0.05, ge=0, le=1, description="... while the flag is up: and clears it"
+    )
     ambiguity_min_votes: int = Field(
         default=2, ge=2, description="corners a symmetry must carry onto corners"
     )
@@ -169,7 +172,7 @@ PROFILES: dict[str, dict[str, object]] = {
         "free_clearance_m": 0.15,
         "converge_hold_updates": 3,
         "ambiguity_test": True,
-        "ambiguity_replace_margin": 0.1,
+        "ambiguity_replace_margin_converged": 0.1,
         "estimate_centre": "heaviest_cell",
         "lose_jump_m": 0.5,
     },
