@@ -129,7 +129,7 @@ class Ambiguity:
         main = np.asarray(main_pose, dtype=np.float64)[None, :]
         # The estimate gets the same search round it as each rival gets (below): the best of many poses
         # fits a noisy history better than one pose does, so an unsearched estimate loses to its images.
-        main_fit = float(np.max(self._refined(main, local, ranges, step)[1]))
+        main_fit = float(np.max(self._refined(main, local, ranges, step, keep_own=True)[1]))
         rivals = self.images(main_pose)
         if not len(rivals):
             return Verdict(main_fit, 0.0, main_pose, len(ranges))
@@ -160,10 +160,12 @@ class Ambiguity:
         step: int,
         bonus: np.ndarray | None = None,
         keep: int = 1,
+        keep_own: bool = False,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Search round each pose: its best coarse offset on every `step`-th history beam (ties go to the
         nearest: a corridor fits a shifted pose as well on few beams), then the best `keep` poses (by that fit
-        plus half of `bonus`) on the fine grid on all beams; the fine poses and their history fits."""
+        plus half of `bonus`; with `keep_own`, the first pose itself as well) on the fine grid on all beams;
+        the fine poses and their history fits."""
         n_off = len(self.coarse_offsets)
         coarse = _compose_grid(poses, self.coarse_offsets)
         fits = self.history_fit(coarse, local[::step], ranges[::step]).reshape(len(poses), n_off)
@@ -173,8 +175,8 @@ class Ambiguity:
             score = score + 0.5 * bonus  # the screen breaks ties
         order = np.argsort(-score)[:keep]
         best = coarse.reshape(len(poses), n_off, 3)[order, best_offset[order]]
-        if keep == 1 and bonus is None:
-            best = np.concatenate([poses[:1], best])  # the pose itself stays a candidate
+        if keep_own:
+            best = np.concatenate([poses[:1], best])
         refined = _compose_grid(best, self.offsets)
         return refined, self.history_fit(refined, local, ranges)
 
