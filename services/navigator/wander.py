@@ -193,27 +193,23 @@ class ExplorationMemory:
         n = int(mask.sum())
         return float((self.visits[mask] > 0).sum() / n) if n else 0.0
 
-    def probe_points(self, max_n: int, stamp_ns: int | None = None) -> list[tuple[float, float]]:
+    def probe_points(self, max_n: int, stamp_ns: int) -> list[tuple[float, float]]:
         """Ground points worth a ground→pixel lookup: visited cells no table has been asked about, oldest
-        visit first, then cells the tables lacked when last asked, longest ago first. With `stamp_ns` (the
-        sensor time), a cell is first asked `probe_delay_s` after it was visited and asked again
-        `reprobe_s` after a table lacked it; without, at once and once."""
+        visit first, then cells the tables lacked when last asked, longest ago first. A cell is first asked
+        `probe_delay_s` after it was visited (`stamp_ns`: the sensor time) and asked again `reprobe_s` after
+        a table lacked it."""
         visited = (self.visits > 0) & self.coverable
-        if stamp_ns is None:
-            fresh = visited & (self.table_known == 0)
-            rr, cc = np.nonzero(fresh)
-        else:
-            self._visited_ns[visited & (self._visited_ns < 0)] = stamp_ns
-            delay_ns = int(self.config.probe_delay_s * 1e9)
-            fresh = visited & (self.table_known == 0) & (self._visited_ns <= stamp_ns - delay_ns)
-            again = (self.table_known == -1) & (self._asked_ns <= stamp_ns - int(self.config.reprobe_s * 1e9))
-            rr, cc = np.nonzero(fresh)
-            order = np.argsort(self._visited_ns[rr, cc], kind="stable")
-            r2, c2 = np.nonzero(again)
-            order2 = np.argsort(self._asked_ns[r2, c2], kind="stable")
-            rr = np.concatenate([rr[order], r2[order2]])[:max_n]
-            cc = np.concatenate([cc[order], c2[order2]])[:max_n]
-            self._asked_ns[rr, cc] = stamp_ns
+        self._visited_ns[visited & (self._visited_ns < 0)] = stamp_ns
+        delay_ns = int(self.config.probe_delay_s * 1e9)
+        fresh = visited & (self.table_known == 0) & (self._visited_ns <= stamp_ns - delay_ns)
+        again = (self.table_known == -1) & (self._asked_ns <= stamp_ns - int(self.config.reprobe_s * 1e9))
+        rr, cc = np.nonzero(fresh)
+        order = np.argsort(self._visited_ns[rr, cc], kind="stable")
+        r2, c2 = np.nonzero(again)
+        order2 = np.argsort(self._asked_ns[r2, c2], kind="stable")
+        rr = np.concatenate([rr[order], r2[order2]])[:max_n]
+        cc = np.concatenate([cc[order], c2[order2]])[:max_n]
+        self._asked_ns[rr, cc] = stamp_ns
         centres = self.centres()
         return [
             (float(centres[r, c, 0]), float(centres[r, c, 1]))
