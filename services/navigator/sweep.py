@@ -308,6 +308,13 @@ class SweepExplorer:
         d = [math.inf if j >= n else float(np.hypot(*(self.samples[j] - xy))) for j in self._beside[i]]
         return int(d[1] > d[0])
 
+    def piece_end(self, i: int) -> bool:
+        """Sample `i` is the first or last of its lane piece (where the lane meets a wall)."""
+        n = len(self.piece)
+        return bool(
+            i == 0 or i == n - 1 or self.piece[i - 1] != self.piece[i] or self.piece[i + 1] != self.piece[i]
+        )
+
     def reached_m(self, key: LaneKey | None) -> float:
         """How near the path's end counts as there: lanes are driven to their very end (by the wall)."""
         return self.config.lane_end_m if key is not None and key[0] == "lane" else self.config.reached_m

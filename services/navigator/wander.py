@@ -72,11 +72,14 @@ class WanderConfig:
         False  # ... or leave such runs to the frontier chooser while longer ones are left
     )
     lane_lookahead_m: float = 0.3  # pure-pursuit look-ahead along lanes (short: the lane ends count)
+    lane_entry_turn_rad: float = math.inf  # a lane entered at a piece's end with a turn sharper than this
+    # is driven to its entry first (to lane_end_m, braking), then along: pursuit's look-ahead cut the corner
     uturn: bool = True  # turn into the neighbouring lane on an arc (sweep.py `uturn`) instead of stop-turn-go
     uturn_peek_m: float = 0.6  # decide on the turn this far before the lane's end
     uturn_radius_m: float = 0.0  # the turn's corners (0: a half circle of half the lanes' distance)
     uturn_pick: str = "choose"
     uturn_end_offset_m: float = 0.6  # the two lanes' ends may lie this far apart along the lanes
+    uturn_lookahead_m: float = 0.05  # pursuit look-ahead on the turn: its radius plus this
 
 
 class ExplorationMemory:
