@@ -12,6 +12,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -124,9 +125,14 @@ class _Child:
 class Launcher:
     """Runs a manifest's processes until stopped."""
 
-    def __init__(self, manifest: Manifest, run_dir: Path):
+    def __init__(self, manifest: Manifest, run_dir: Path | None = None):
+        """`run_dir` holds the inline services' config files; by default a directory of this launcher's own
+        (removed when it stops): two deployments of one manifest name must not restart each other's."""
         self.manifest = manifest
-        self.run_dir = run_dir
+        self._own_dir = (
+            tempfile.TemporaryDirectory(prefix=f"intercept-up-{manifest.name}-") if run_dir is None else None
+        )
+        self.run_dir = Path(self._own_dir.name) if self._own_dir is not None else run_dir
         self.stopping = threading.Event()
         self._out_lock = threading.Lock()
         bus = BusConfig(
@@ -163,9 +169,13 @@ class Launcher:
         for child in self.children:
             child.start()
             time.sleep(0.2)  # the router first; services retry their connection anyway
-        while not self.stopping.wait(0.2):
-            self._supervise()
-        self._stop_all()
+        try:
+            while not self.stopping.wait(0.2):
+                self._supervise()
+            self._stop_all()
+        finally:
+            if self._own_dir is not None:
+                self._own_dir.cleanup()
         return 0
 
     def _supervise(self) -> None:
@@ -217,6 +227,4 @@ class Launcher:
 
 def run_manifest(path: str | Path) -> int:
     """`intercept up`: run the manifest at `path`."""
-    manifest = load_manifest(path)
-    run_dir = REPO_DIR / "var" / "run" / manifest.name
-    return Launcher(manifest, run_dir).run()
+    return Launcher(load_manifest(path)).run()

@@ -12,7 +12,7 @@ from pathlib import Path
 import yaml
 
 from services.runtime import Bus, BusConfig
-from services.runtime.launcher import load_manifest
+from services.runtime.launcher import Launcher, Manifest, load_manifest
 from tests.support import REPO, child_env, free_port_number, intercept_argv, wait_for
 
 
@@ -123,3 +123,20 @@ def test_the_shipped_manifests_are_valid():
     for path in (REPO / "deploy").glob("*.yaml"):
         manifest = load_manifest(path)
         assert manifest.processes, path
+
+
+def test_two_deployments_of_one_manifest_name_keep_their_own_service_configs():
+    def site(db_path: str) -> Manifest:
+        return Manifest(
+            name="paper-server",
+            processes=[
+                {"name": "mapstore-main", "service": "mapstore", "id": "main", "config": {"db_path": db_path}}
+            ],
+        )
+
+    first, second = Launcher(site("/site-a/samples.db")), Launcher(site("/site-b/samples.db"))
+    # A restart reads the config file again: each launcher's must still be its own.
+    for launcher, db_path in ((first, "/site-a/samples.db"), (second, "/site-b/samples.db")):
+        argv = launcher.children[0].argv
+        config = Path(argv[argv.index("--config") + 1])
+        assert yaml.safe_load(config.read_text()) == {"db_path": db_path}
