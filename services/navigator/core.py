@@ -651,7 +651,7 @@ class NavigatorCore:
                 follow = replace(follow, lookahead_m=min(follow.lookahead_m, reach))
         v, w = pursue(self.pose, np.asarray(track), self.limits, follow, brake_at_end=brake)
         if self._uturn_start is not None:
-            v_arc = 0.9 * self.limits.omega_radps * self._uturn_radius_m
+            v_arc = self.config.explore.uturn_rate_frac * self.limits.omega_radps * self._uturn_radius_m
             v = min(v, math.sqrt(v_arc**2 + 2.0 * self.limits.decel_mps2 * max(0.0, ahead)))
         remaining = remaining_m(path, self.pose[:2])
         if v == 0.0 and w != 0.0:

@@ -268,7 +268,8 @@ class SweepExplorer:
         xy = np.asarray(pose[:2], np.float64)
         width = abs(lateral)
         r = min(width / 2, self.config.uturn_radius_m or width / 2)
-        s_start = min(float(lane_b @ u), float(self.samples[a2] @ u)) - r
+        reach = self.config.uturn_reach_m
+        s_start = min(float(lane_b @ u), float(self.samples[a2] @ u)) - r + reach
         s_start = max(s_start, float(xy @ u))  # already past it: turn from here
         start = lane_b + (s_start - float(lane_b @ u)) * u
         side = n if lateral > 0 else -n
@@ -280,7 +281,7 @@ class SweepExplorer:
         second = c2 - r * np.cos(phi2)[:, None] * side + r * np.sin(phi2)[:, None] * u
         arc = np.vstack([first, second])
         check = np.vstack([start, arc])
-        if (self._face_distance(check) < self.lane_clearance_m - 0.01).any():
+        if (self._face_distance(check) < self.lane_clearance_m - reach - 0.01).any():
             return None
         if grid is not None and grid is not self.grid and self._shut_by_clutter(check, grid).any():
             return None  # sonar-seen clutter in the way
