@@ -412,7 +412,13 @@ class NavigatorCore:
             )
             avoiding = result.limiting
             self._track_blocked(now, result.blocked and v > 0.05)
-            v, w = result.v_mps, result.omega_radps
+            if self._on_uturn(behaviour) and v > 0.05 and result.v_mps < v:
+                # Slowed on the turn (facing the wall by the lane's end): keep to the arc, or the tighter
+                # turn falls short of the floor by the wall.
+                w = w * result.v_mps / v + (result.omega_radps - w)
+                v = result.v_mps
+            else:
+                v, w = result.v_mps, result.omega_radps
             v, yielding = self._yield(now, v)
             self.yielding = yielding
             avoiding = avoiding or yielding
@@ -664,6 +670,14 @@ class NavigatorCore:
             else:
                 self._mark_blocked(now)
         return v, w, path
+
+    def _on_uturn(self, behaviour: NavMode) -> bool:
+        """Wandering on a U-turn's arc (with `uturn_keep_curvature`)."""
+        return (
+            behaviour is NavMode.WANDER
+            and self._uturn_start is not None
+            and self.config.explore.uturn_keep_curvature
+        )
 
     def _try_uturn(self, now: int) -> None:
         """Near the end of the lane being swept, look once whether the next lane is a U-turn away."""
