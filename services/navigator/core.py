@@ -658,7 +658,11 @@ class NavigatorCore:
         v, w = pursue(self.pose, np.asarray(track), self.limits, follow, brake_at_end=brake)
         if self._uturn_start is not None:
             v_arc = self.config.explore.uturn_rate_frac * self.limits.omega_radps * self._uturn_radius_m
-            v = min(v, math.sqrt(v_arc**2 + 2.0 * self.limits.decel_mps2 * max(0.0, ahead)))
+            v_cap = math.sqrt(v_arc**2 + 2.0 * self.limits.decel_mps2 * max(0.0, ahead))
+            if v > v_cap:
+                # Slower, on the same curve: capping v alone had turned tighter than the arc.
+                w = w * v_cap / v if self.config.explore.uturn_keep_curvature else w
+                v = v_cap
         remaining = remaining_m(path, self.pose[:2])
         if v == 0.0 and w != 0.0:
             self._wander_progress_ns = now  # turning in place toward the path is not being blocked
