@@ -40,6 +40,7 @@ class AvoidConfig:
     mapped_influence_m: float = 0.2  # a wall the map explains steers the robot away only this close ...
     lane_mapped_influence_m: float = 0.05  # ... and on a wander lane (4 cm from the wall) only this close: at
     # 0.2 m the wall beside an outer lane pushed it 3-5 cm off, and the floor strip along the wall out of reach
+    mapped_disc: bool = False  # the gap to a wall the map explains is to the body's circle (radius_m)
     explain_tolerance_m: float = 0.1  # a reading this much shorter than the mapped surface is not the map's
     approach_window_s: float = 0.8  # an unmapped reading's range is fitted over this window ...
     approach_min_mps: float = 0.4  # ... and something closing faster than this on its own is approaching
@@ -223,6 +224,13 @@ def avoid(
         if ahead.any():
             d = x - robot.length_front_m
             if mapped is not None and len(mapped) == len(d):
+                if config.mapped_disc:
+                    # The map's walls are where the map says: the room left before the body's circle
+                    # touches one, driving straight (the corridor's square front corners stopped the robot
+                    # turning by a wall it had 4 cm of room to).
+                    r = robot.radius_m
+                    disc = np.where(np.abs(y) < r, x - np.sqrt(np.maximum(r * r - y * y, 0.0)), np.inf)
+                    d = np.where(mapped, disc, d)
                 d = np.where(mapped, d + config.stop_gap_m - config.mapped_stop_gap_m, d)
             gap = float(np.min(d[ahead]))
         # Distance of each point from the body's outline (a rectangle), for steering away.

@@ -399,7 +399,11 @@ class NavigatorCore:
             closing = self.sonar.closing_mps(watched, now, self.limiter.v_mps, self.limiter.omega_radps)
             avoid_cfg = self.config.avoid
             if behaviour is NavMode.WANDER and self.explorer.on_lane(self._wander_cell):
-                avoid_cfg = replace(avoid_cfg, mapped_influence_m=avoid_cfg.lane_mapped_influence_m)
+                avoid_cfg = replace(
+                    avoid_cfg,
+                    mapped_influence_m=avoid_cfg.lane_mapped_influence_m,
+                    mapped_disc=self.config.explore.lane_mapped_disc,
+                )
             result = avoid(
                 v,
                 w,
