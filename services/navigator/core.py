@@ -402,7 +402,9 @@ class NavigatorCore:
                 avoid_cfg = replace(
                     avoid_cfg,
                     mapped_influence_m=avoid_cfg.lane_mapped_influence_m,
-                    mapped_disc=self.config.explore.lane_mapped_disc,
+                    # On a U-turn (checked against the exact wall distance) the room to a mapped wall is
+                    # to the body's circle: the corridor's square corners stopped it short of the lane end.
+                    mapped_disc=self.config.explore.uturn_mapped_disc and self._uturn_start is not None,
                 )
             result = avoid(
                 v,

@@ -80,7 +80,7 @@ class WanderConfig:
     uturn_pick: str = "choose"
     uturn_end_offset_m: float = 0.6  # the two lanes' ends may lie this far apart along the lanes
     uturn_lookahead_m: float = 0.05  # pursuit look-ahead on the turn: its radius plus this
-    lane_mapped_disc: bool = False  # on lanes, the room to a mapped wall is to the body's circle (avoid.py)
+    uturn_mapped_disc: bool = False  # on a U-turn, the room to a mapped wall is to the body's circle (avoid)
     uturn_keep_curvature: bool = False  # avoidance slowing the robot on a turn scales its turn rate too
     uturn_rate_frac: float = 0.9  # speed on the turn: this share of the cruise turn rate times its radius
     uturn_reach_m: float = 0.0  # the turn's far point lies this far beyond the nearer lane end (pursuit
