@@ -417,7 +417,18 @@ class NavigatorCore:
                 mapped=front_mapped,
             )
             avoiding = result.limiting
-            self._track_blocked(now, result.blocked and v > 0.05)
+            blocked = result.blocked
+            if (
+                blocked
+                and not self.config.explore.lane_mapped_blocks
+                and behaviour is NavMode.WANDER
+                and self.explorer.on_lane(self._wander_cell)
+            ):
+                # Lanes and U-turns are laid against the map's exact walls: only what the map does not
+                # show shuts them (a U-turn by the wall had counted as blocked and shut the new lane's
+                # first 0.6 m for two minutes).
+                blocked = avoid(0.0, 0.0, front[~front_mapped], self.robot, avoid_cfg, False).blocked
+            self._track_blocked(now, blocked and v > 0.05)
             if self._on_uturn(behaviour) and v > 0.05 and result.v_mps < v:
                 # Slowed on the turn (facing the wall by the lane's end): keep to the arc, or the tighter
                 # turn falls short of the floor by the wall.
