@@ -15,7 +15,7 @@ Lighting:
     within 4 px of foreground;
   - absorb: a foreground pixel that stays unchanged for absorb_s (an object put down, a chair moved, the
     ghost of something present while training) is taken into the background -- except inside the robot's
-    blob, which the core protects.
+    blob, which the core protects; a blob the core finds to be a ghost (`ghosts.py`) at once.
     N and M are kept as fixed offsets below/above lambda, so the whole learned range follows slow change.
 """
 
@@ -113,6 +113,7 @@ class W4Background:
         self.protect_boxes: list[tuple[int, int, int, int]] = []
         """bboxes (x, y, w, h) never absorbed into the background (the core sets the robot's)"""
         self.n = self.m = self.d = self.median = None
+        self.last_normalized: np.ndarray | None = None
 
     @property
     def train_progress(self) -> float:
@@ -306,7 +307,23 @@ class W4Background:
         norm = self.normalize(image)
         fg = self.classify(norm)
         self.update(norm, fg, stamp_ns)
+        self.last_normalized = norm
         return fg
+
+    def absorb_region(self, region: np.ndarray, origin: tuple[int, int]) -> None:
+        """Take the last frame's pixels of `region` (a mask whose [0, 0] is pixel `origin`) into the
+        background at once: something there is known to be background now (a ghost)."""
+        x, y = origin
+        h, w = region.shape[:2]
+        rows, cols = slice(y, y + h), slice(x, x + w)
+        where = region > 0
+        np.copyto(
+            self._ref[rows, cols],
+            self.last_normalized[rows, cols],
+            where=where[..., None] if self._ref.ndim == 3 else where,
+        )
+        self._still_n[rows, cols][where] = 0
+        self._bounds(rows)
 
     @property
     def reference(self) -> np.ndarray:

@@ -1,7 +1,7 @@
 """The detector's whole per-frame pipeline as one pure class.
 
     normalize -> W4 classify (+ shadows) -> update -> clean (median, close) -> components + features
-    -> split merged blobs -> track -> pick the robot -> learn the robot's look -> watch zones
+    -> absorb ghosts -> split merged blobs -> track -> pick the robot -> learn the robot's look -> watch zones
     -> Detections (+ targets, alarm events, debug mask)
 
 No bus, no clock: time is each frame's stamp_ns; odometry and predicted pixels come in as arguments.
@@ -15,7 +15,8 @@ import numpy as np
 
 from schemas.messages import Blob, Detections, Odometry, RobotSighting
 from services.detector.background import W4Background, W4Params
-from services.detector.blobs import BlobExtractor, BlobParams
+from services.detector.blobs import BlobExtractor, BlobFeatures, BlobParams
+from services.detector.ghosts import GhostParams, is_ghost, outline_edges
 from services.detector.robot_pick import PickParams, RobotPicker
 from services.detector.split import MergeSplitter, SplitParams
 from services.detector.tracking import Tracker, TrackParams
@@ -34,6 +35,7 @@ class DetectorConfig:
     pick: PickParams = field(default_factory=PickParams)
     split: SplitParams = field(default_factory=SplitParams)
     zones: ZoneParams = field(default_factory=ZoneParams)
+    ghosts: GhostParams = field(default_factory=GhostParams)
     flood_frac: float = 0.5
     flood_s: float = 5.0
     """a mask more than flood_frac foreground for flood_s (the camera moved, the lights changed beyond
@@ -65,12 +67,43 @@ class DetectorCore:
         self._last_ns: int | None = None
         self._flood_since_ns: int | None = None
         self.auto_relearns = 0
+        self.ghosts_absorbed = 0
 
     def relearn(self) -> None:
         """Start a new empty-scene training period at the next frame."""
         self.background.relearn()
         self.tracker.reset()
         self.splitter.reset()
+
+    def _absorbed_ghost(self, blob: BlobFeatures, labels: np.ndarray, origin: tuple[int, int]) -> bool:
+        """Whether the blob is a ghost (`ghosts.py`), which is then taken into the background. The robot's
+        protected box is not tested: it stands still there knowingly."""
+        bg = self.background
+        x, y, w, h = blob.bbox
+        for px, py, pw, ph in bg.protect_boxes:
+            if x < px + pw and px < x + w and y < py + ph and py < y + h:
+                return False
+        pad = self.cfg.ghosts.band_px + 1
+        frame_h, frame_w = bg.last_normalized.shape[:2]
+        x0, y0 = max(x - pad, 0), max(y - pad, 0)
+        x1, y1 = min(x + w + pad, frame_w), min(y + h + pad, frame_h)
+        ox, oy = origin
+        region = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        # the label image covers the mask's foreground box only; the window may reach past it
+        lx0, ly0 = max(x0, ox), max(y0, oy)
+        lx1, ly1 = min(x1, ox + labels.shape[1]), min(y1, oy + labels.shape[0])
+        region[ly0 - y0 : ly1 - y0, lx0 - x0 : lx1 - x0] = (
+            labels[ly0 - oy : ly1 - oy, lx0 - ox : lx1 - ox] == blob.label
+        )
+        window = (slice(y0, y1), slice(x0, x1))
+        edges = outline_edges(
+            bg.last_normalized[window], bg.reference[window], region, self.cfg.ghosts.band_px
+        )
+        if not is_ghost(*edges, self.cfg.ghosts):
+            return False
+        bg.absorb_region(region, (x0, y0))
+        self.ghosts_absorbed += 1
+        return True
 
     def on_odometry(self, odom: Odometry) -> None:
         """Record a robot's odometry (speed is what the picker correlates with)."""
@@ -114,6 +147,8 @@ class DetectorCore:
             self._flood_since_ns = None
         feats, labels = self.extractor.extract(mask)
         origin = self.extractor.label_origin
+        if self.cfg.ghosts.enabled and self.background.ready:  # (not if this frame made it relearn)
+            feats = [b for b in feats if not self._absorbed_ghost(b, labels, origin)]
         feats = self.splitter.split(feats, image, labels, origin, stamp_ns)
         tracks = self.tracker.update(feats, stamp_ns)
         looks = {t.track_id: self.splitter.resemblance(t.blob, image, labels, origin) for t in tracks}
