@@ -24,16 +24,17 @@ def free_port_number() -> int:
 
 
 def wait_for(
-    predicate: Callable[[], object], timeout_s: float, what: str, interval_s: float = 0.05
+    predicate: Callable[[], object], timeout_s: float, what: str | Callable[[], str], interval_s: float = 0.05
 ) -> object:
-    """Poll `predicate` until it returns something truthy; fail the test after `timeout_s`."""
+    """Poll `predicate` until it returns something truthy; fail the test after `timeout_s`, saying `what`
+    was awaited (a callable is asked at that moment: it can tell what the system was doing instead)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         value = predicate()
         if value:
             return value
         time.sleep(interval_s)
-    pytest.fail(f"timed out after {timeout_s:.1f} s waiting for {what}")
+    pytest.fail(f"timed out after {timeout_s:.1f} s waiting for {what() if callable(what) else what}")
 
 
 def _port_open(port: int) -> bool:

@@ -1,8 +1,8 @@
 """A bus observer for the multi-host tests, run inside a network namespace: prints one line per message, as
 the identity given (the recorder may read everything):
 
-    frame <stamp_ns> <cam>                 det <stamp_ns> <cam> <robots sighted>
-    odom <stamp_ns> <robot>                pose <stamp_ns> <robot> <converged>
+    frame <stamp_ns> <cam>                 det <stamp_ns> <cam> <robots sighted> <best confidence> <blobs> <robot u> <robot v>
+    odom <stamp_ns> <robot> <v_mps>        pose <stamp_ns> <robot> <converged>
     sample <stamp_ns> <cam> <sample_id> <u> <v>     nav <stamp_ns> <robot> <mode>
     event <stamp_ns> <kind> <target_id> <text>
 
@@ -50,10 +50,22 @@ def main(argv: list[str] | None = None) -> int:
         bus.subscribe_raw(k.frame("*"), lambda key, _p: say("frame", 0, k.parse(key)[1]))
     if "det" in kinds:
         bus.subscribe(
-            k.detections("*"), Detections, lambda m, _k: say("det", m.stamp_ns, m.cam_id, len(m.robots))
+            k.detections("*"),
+            Detections,
+            lambda m, _k: say(
+                "det",
+                m.stamp_ns,
+                m.cam_id,
+                len(m.robots),
+                f"{max((r.confidence for r in m.robots), default=0):.2f}",
+                len(m.blobs),
+                *(f"{v:.0f}" for v in (m.robot.contact if m.robot else (-1, -1))),
+            ),
         )
     if "odom" in kinds:
-        bus.subscribe(k.odom("*"), Odometry, lambda m, _k: say("odom", m.stamp_ns, m.robot_id))
+        bus.subscribe(
+            k.odom("*"), Odometry, lambda m, _k: say("odom", m.stamp_ns, m.robot_id, f"{m.v_mps:.2f}")
+        )
     if "pose" in kinds:
         bus.subscribe(
             k.pose("*"), PoseEstimate, lambda m, _k: say("pose", m.stamp_ns, m.robot_id, int(m.converged))

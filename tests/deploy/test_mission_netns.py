@@ -22,6 +22,7 @@ import os
 import signal
 import sys
 import time
+from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -149,6 +150,38 @@ def _cut_and_restore(m: Slice, host: str, lost: str, kept: str) -> float:
     return resumed
 
 
+def _since(m: Slice, stamp_ns: int) -> str:
+    """What the robot, the localizer, the navigator and the detector did since `stamp_ns`: when each first
+    moved, converged, sighted, sighted confidently (s after it), and how often."""
+
+    def first(kind: str, test) -> str:
+        hits = [int(w[1]) for _t, w in m.lines.of_stamped_after(kind, stamp_ns) if test(w)]
+        return f"{(hits[0] - stamp_ns) * 1e-9:.1f} s" if hits else "never"
+
+    odom = [float(w[3]) for _t, w in m.lines.of_stamped_after("odom", stamp_ns)]
+    poses = [w[3] == "1" for _t, w in m.lines.of_stamped_after("pose", stamp_ns)]
+    modes = Counter(w[3] for _t, w in m.lines.of_stamped_after("nav", stamp_ns))
+    seen = [float(w[4]) for _t, w in m.lines.of_stamped_after("det", stamp_ns) if int(w[3]) > 0]
+    return (
+        f"moving from {first('odom', lambda w: abs(float(w[3])) > 0.02)} ({sum(abs(v) > 0.02 for v in odom)} "
+        f"of {len(odom)} odometry messages); converged from {first('pose', lambda w: w[3] == '1')} "
+        f"({sum(poses)} of {len(poses)} poses); navigator modes {dict(modes)}; sighted from "
+        f"{first('det', lambda w: int(w[3]) > 0)}, confidently from {first('det', lambda w: float(w[4]) >= 0.5)} "
+        f"({sum(c >= 0.5 for c in seen)} of {len(seen)} sightings, confidence median "
+        f"{np.median(seen) if seen else 0:.2f}); samples from {first('sample', lambda w: True)}; "
+        f"per second: blobs {_per_second(m, stamp_ns, lambda w: int(w[5]))}, "
+        f"sighted at {_per_second(m, stamp_ns, lambda w: f'{w[6]},{w[7]}' if int(w[3]) else '-')}"
+    )
+
+
+def _per_second(m: Slice, stamp_ns: int, value) -> str:
+    """One detection line's `value` for each second since `stamp_ns` (the first line of that second)."""
+    shown: dict[int, object] = {}
+    for _t, w in m.lines.of_stamped_after("det", stamp_ns):
+        shown.setdefault((int(w[1]) - stamp_ns) // 1_000_000_000, value(w))
+    return " ".join(str(v) for _s, v in sorted(shown.items()))
+
+
 def _kill(m: Slice, host: str, service: str, instance: str) -> int:
     """SIGKILL a service under its host's launcher; returns its pid."""
     pid = service_pid(m.launchers[host], service, instance)
@@ -249,11 +282,14 @@ def test_mission_slice_runs_across_three_hosts_and_survives_cut_links_and_killed
     )
     wait_for(lambda: m.lines.first_stamped_after("odom", kill_ns), 20.0, "odometry of the restarted bridge")
     wait_for(lambda: m.lines.first_stamped_after("nav", kill_ns), 20.0, "the restarted navigator's state")
-    wait_for(
-        lambda: m.lines.first_stamped_after("sample", int(sighting[1])), 30.0, "samples after the restarts"
+    wait_for(  # the detector relearns its background, then must see the robot move for a while again
+        lambda: m.lines.first_stamped_after("sample", int(sighting[1])),
+        60.0,
+        lambda: f"samples after the restarts; since the kill: {_since(m, kill_ns)}",
     )
     print(
-        f"after SIGKILL of camera, detector, bridge, navigator: samples again {time.monotonic() - t_kill:.1f} s"
+        f"after SIGKILL of camera, detector, bridge, navigator: samples again {time.monotonic() - t_kill:.1f} s; "
+        + _since(m, kill_ns)
     )
     _send_target(m, "slice-2", pixel)
     verdict = wait_for(lambda: _verdict(m, "slice-2"), 10.0, "the restarted navigator's answer")
