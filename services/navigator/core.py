@@ -418,18 +418,14 @@ class NavigatorCore:
             )
             avoiding = result.limiting
             blocked = result.blocked
-            if (
-                blocked
-                and not self.config.explore.lane_mapped_blocks
-                and behaviour is NavMode.WANDER
-                and self.explorer.on_lane(self._wander_cell)
-            ):
-                # Lanes and U-turns are laid against the map's exact walls: only what the map does not
-                # show shuts them (a U-turn by the wall had counted as blocked and shut the new lane's
-                # first 0.6 m for two minutes).
+            if blocked and not self.config.explore.uturn_mapped_blocks and self._on_uturn(behaviour):
+                # A U-turn is checked against the map's exact walls: only what the map does not show
+                # blocks it (by the wall it had counted as blocked and shut the new lane's first 0.6 m
+                # for two minutes: 4 of the 9 blocks in a 5-minute paper run).
                 blocked = avoid(0.0, 0.0, front[~front_mapped], self.robot, avoid_cfg, False).blocked
             self._track_blocked(now, blocked and v > 0.05)
-            if self._on_uturn(behaviour) and v > 0.05 and result.v_mps < v:
+            keep = self.config.explore.uturn_keep_curvature and self._on_uturn(behaviour)
+            if keep and v > 0.05 and result.v_mps < v:
                 # Slowed on the turn (facing the wall by the lane's end): keep to the arc, or the tighter
                 # turn falls short of the floor by the wall.
                 w = w * result.v_mps / v + (result.omega_radps - w)
@@ -693,12 +689,8 @@ class NavigatorCore:
         return v, w, path
 
     def _on_uturn(self, behaviour: NavMode) -> bool:
-        """Wandering on a U-turn's arc (with `uturn_keep_curvature`)."""
-        return (
-            behaviour is NavMode.WANDER
-            and self._uturn_start is not None
-            and self.config.explore.uturn_keep_curvature
-        )
+        """Wandering on a U-turn's arc."""
+        return behaviour is NavMode.WANDER and self._uturn_start is not None
 
     def _try_uturn(self, now: int) -> None:
         """Near the end of the lane being swept, look once whether the next lane is a U-turn away."""

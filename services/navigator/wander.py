@@ -73,7 +73,7 @@ class WanderConfig:
     )
     gap_lanes: int = 0  # at most this many extra lane pieces for floor the even lanes leave out (sweep.py)
     gap_min_m2: float = 0.02  # ... each reaching at least this much of it
-    lane_mapped_blocks: bool = True  # a mapped wall close ahead counts as the lane being blocked
+    uturn_mapped_blocks: bool = True  # a mapped wall close ahead counts as a U-turn blocked
     lane_lookahead_m: float = 0.3  # pure-pursuit look-ahead along lanes (short: the lane ends count)
     lane_entry_turn_rad: float = math.inf  # a lane entered at a piece's end with a turn sharper than this
     # is driven to its entry first (to lane_end_m, braking), then along: pursuit's look-ahead cut the corner
