@@ -116,6 +116,7 @@ class Localizer:
         self.verdict: Verdict | None = None
         self.updates_since_takeover = 0
         self.updates_since_check = 0
+        self.rival_checks = 0  # tests in a row a rival led the tracked estimate by the margin
         sonars = robot.front_sonars() if config.sonar_set == "front" else robot.sonars
         self.mounts = {s.index: (s.x_m, s.y_m, s.heading_rad) for s in sonars}
         self.min_beams = config.min_beams_per_update
@@ -309,10 +310,15 @@ class Localizer:
         if self.verdict is None:
             return False, False
         unambiguous = len(amb.history) >= c.ambiguity_min_history and self.verdict.lead >= c.ambiguity_margin
-        # A tracked pose needs a clearer rival to give way: in company (other robots, people in sonar view)
-        # an image of the right pose leads it by up to ~0.07 now and then.
-        margin = c.ambiguity_replace_margin_converged if self.converged else c.ambiguity_replace_margin
-        return unambiguous, self.verdict.lead <= -margin
+        # A tracked pose needs a clearer rival to give way, on tests in a row: in company (other robots,
+        # people in sonar view) an image of the right pose leads it by up to ~0.1 now and then.
+        if not self.converged:
+            self.rival_checks = 0
+            return unambiguous, self.verdict.lead <= -c.ambiguity_replace_margin
+        self.rival_checks = (
+            self.rival_checks + 1 if self.verdict.lead <= -c.ambiguity_replace_margin_converged else 0
+        )
+        return unambiguous, self.rival_checks >= c.ambiguity_converged_checks
 
     def _take_over_rival(self) -> None:
         """Move a share of the belief next to the rival pose (a wrong mode gets replaced)."""

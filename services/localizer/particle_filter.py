@@ -138,6 +138,12 @@ class FilterConfig(BaseModel):
     ambiguity_replace_margin_converged: float = Field(
         default=0.05, ge=0, le=1, description="... while the flag is up: and clears it"
     )
+    ambiguity_converged_checks: int = Field(
+        default=1,
+        ge=1,
+        description="... on this many tests in a row (a crowd in sonar view gives a right pose's image a "
+        "chance lead that comes and goes; a wrong mode's rival keeps leading)",
+    )
     ambiguity_min_votes: int = Field(
         default=2, ge=2, description="corners a symmetry must carry onto corners"
     )
@@ -175,6 +181,7 @@ PROFILES: dict[str, dict[str, object]] = {
         "ambiguity_replace_margin_converged": 0.1,
         "estimate_centre": "heaviest_cell",
         "lose_jump_m": 0.5,
+        "ambiguity_converged_checks": 2,
     },
 }
 

@@ -9,6 +9,7 @@ import pytest
 
 from schemas.messages import EventKind, Odometry, Sonar
 from schemas.robot_model import robot_model
+from services.localizer.ambiguity import Verdict
 from services.localizer.localizer import Localizer
 from services.localizer.particle_filter import profile_config
 from services.localizer.raycast import TableCaster
@@ -122,6 +123,28 @@ def test_flag_drops_when_the_estimate_jumps_to_another_mode():
             break
     assert any(n.kind is EventKind.LOCALIZATION_LOST and "jumped" in n.text for n in log)
     assert not loc.converged
+
+
+def test_a_tracked_pose_gives_way_only_to_a_rival_that_leads_on_tests_in_a_row():
+    """In a crowd an image of the right pose leads it now and then on one test: the flag and the belief stay;
+    a rival that leads on consecutive tests (a wrong mode) clears the flag and takes half the belief."""
+    loc = make_localizer("default", seed=6)
+    bot = SyntheticRobot(ROBOT, 6, start=(1.5, 1.2, 0.0))
+    drive(loc, bot, 150)
+    assert loc.converged and loc.config.ambiguity_converged_checks == 2
+    rival = (6.0, 3.0, 0.0)
+    leads = iter([-0.2, 0.0, -0.2, -0.2])  # the rival's history fit minus the estimate's, test by test
+    loc.ambiguity.verdict = lambda _pose, _odom: Verdict(0.5, 0.5 - next(leads), rival, 200)
+    log: list = []
+    tested = []
+    while len(tested) < 4:
+        before = loc.stats.rival_takeovers
+        drive(loc, bot, 1, log)
+        if loc.updates_since_check == 0:
+            tested.append((loc.converged, loc.stats.rival_takeovers - before))
+    assert tested[:3] == [(True, 0), (True, 0), (True, 0)], tested
+    assert tested[3] == (False, 1), tested
+    assert any("another pose" in n.text for n in log)
 
 
 def _odom(stamp_ns: int, x: float, y: float, th: float) -> Odometry:
