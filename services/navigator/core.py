@@ -41,14 +41,7 @@ from services.navigator.avoid import AvoidConfig, SonarPicture, avoid, guard, to
 from services.navigator.fsm import reported_mode, select_behaviour
 from services.navigator.grid import OccupancyGrid, rasterize
 from services.navigator.planner import PlannerConfig, plan, remaining_m
-from services.navigator.pursuit import (
-    Limits,
-    PursuitConfig,
-    VelocityLimiter,
-    drop_passed,
-    pursue,
-    wrap_angle,
-)
+from services.navigator.pursuit import Limits, PursuitConfig, VelocityLimiter, drop_passed, pursue
 from services.navigator.sweep import SweepExplorer
 from services.navigator.wander import (
     ExplorationMemory,
@@ -179,7 +172,6 @@ class NavigatorCore:
         self._uturn_checked: tuple | None = None  # the lane run whose end was looked at for a U-turn
         self._uturn_start: tuple[float, float] | None = None  # slow down to the arc's speed before here
         self._uturn_radius_m = 0.0
-        self._to_entry = False  # driving to the chosen lane's entry before turning onto the lane
         self.ever_visited = np.zeros_like(self.memory.visits, dtype=bool)
         self.stall_count = 0
         self.yielding = False  # the last step held the robot still for something approaching
@@ -652,13 +644,6 @@ class NavigatorCore:
         path = self._wander_path
         drop_passed(path, (x, y))
         follow, brake = self.explorer.pursuit(self._wander_cell, self.config.pursuit)
-        track = path
-        if self._to_entry:
-            ex, ey = path[-2]
-            if math.hypot(ex - x, ey - y) <= self.config.explore.lane_end_m:
-                self._to_entry = False
-            else:
-                track, brake = path[:-1], True
         ahead = 0.0
         if self._uturn_start is not None:
             sx, sy = self._uturn_start
@@ -668,7 +653,7 @@ class NavigatorCore:
             else:  # a look-ahead that follows the turn's corners
                 reach = self._uturn_radius_m + self.config.explore.uturn_lookahead_m
                 follow = replace(follow, lookahead_m=min(follow.lookahead_m, reach))
-        v, w = pursue(self.pose, np.asarray(track), self.limits, follow, brake_at_end=brake)
+        v, w = pursue(self.pose, np.asarray(path), self.limits, follow, brake_at_end=brake)
         if self._uturn_start is not None:
             v_arc = self.config.explore.uturn_rate_frac * self.limits.omega_radps * self._uturn_radius_m
             v_cap = math.sqrt(v_arc**2 + 2.0 * self.limits.decel_mps2 * max(0.0, ahead))
@@ -682,10 +667,7 @@ class NavigatorCore:
         elif remaining < self._wander_best - self.config.progress_m:
             self._wander_best, self._wander_progress_ns = remaining, now
         elif now - self._wander_progress_ns > self.config.blocked_s * 1e9:
-            if self._to_entry:  # the entry's last centimetres out of reach: take the lane from here
-                self._to_entry, self._wander_progress_ns = False, now
-            else:
-                self._mark_blocked(now)
+            self._mark_blocked(now)
         return v, w, path
 
     def _on_uturn(self, behaviour: NavMode) -> bool:
@@ -723,27 +705,10 @@ class NavigatorCore:
         if choice is None and self.memory.visits.any() and not self.memory.need().any():
             self.explorer.restart()  # everything swept: start another round
             choice = self._choose_on_grids(now)
-        self._to_entry = False
         if choice is None:
             self._wander_cell, self._wander_path = None, None
             return
         self._wander_cell, self._wander_path = choice
-        self._to_entry = self._entry_first(*choice)
-
-    def _entry_first(self, key: tuple, path: list[tuple[float, float]]) -> bool:
-        """Drive to this lane's entry before turning onto it: it starts at a piece's end (a wall) and the
-        robot arrives at it turning sharper than `lane_entry_turn_rad` (pursuit's look-ahead would turn onto
-        the lane short of the entry, leaving the floor by the wall untouched)."""
-        assert self.pose is not None
-        if key[0] != "lane" or key[1] == key[2] or len(path) < 3 or not self.explorer.piece_end(key[1]):
-            return False
-        (ex, ey), (lx, ly) = path[-2], path[-1]
-        if math.hypot(ex - self.pose[0], ey - self.pose[1]) <= self.config.explore.lane_end_m:
-            return False
-        # The way the robot arrives: from the last vertex before the entry not right beside it.
-        px, py = next((p for p in path[-3::-1] if math.hypot(p[0] - ex, p[1] - ey) > 0.15), path[0])
-        turn = abs(wrap_angle(math.atan2(ly - ey, lx - ex) - math.atan2(ey - py, ex - px)))
-        return turn > self.config.explore.lane_entry_turn_rad
 
     def _choose_on_grids(self, now: int) -> tuple | None:
         """The explorer's choice on the grid with all sonar clutter; when that leaves no lane (a person's

@@ -69,28 +69,12 @@ class SweepExplorer:
         if prior_map is not None:
             self._face_distance = lambda xy: face_distance_m(xy, prior_map, config.lane_wall_extra_m)
         self.lane_clearance_m = clearance
+        self.swept = np.zeros(len(self.samples), bool)
         self._beside = _beside(self.samples, self.piece, config.lane_spacing_m)
         if self._face_distance is not None and len(self.samples) and config.lane_push_m > 0:
             _push_out(
                 self.samples, self.piece, self._beside, self._face_distance, clearance, config.lane_push_m
             )
-        if config.gap_lanes and len(self.samples):
-            n0 = len(self.samples)
-            self.samples, self.piece = fill_gaps(
-                fine, self.samples, self.piece, clearance - config.lane_margin_m, config
-            )
-            if prior_map is not None and len(self.samples) > n0:
-                new = self.samples[n0:].copy()
-                _stretch_ends(
-                    new,
-                    self.piece[n0:],
-                    lambda xy: face_distance_m(xy, prior_map, config.lane_wall_extra_m),
-                    clearance,
-                    0.25 * grid.resolution_m,
-                )
-                self.samples[n0:] = new
-            self._beside = _beside(self.samples, self.piece, config.lane_spacing_m)
-        self.swept = np.zeros(len(self.samples), bool)
         self._xy: tuple[float, float] | None = None
         self._blocked_until = np.zeros(len(self.samples), np.int64)
         self._approach = self._approach_cells()
@@ -284,8 +268,7 @@ class SweepExplorer:
         xy = np.asarray(pose[:2], np.float64)
         width = abs(lateral)
         r = min(width / 2, self.config.uturn_radius_m or width / 2)
-        reach = self.config.uturn_reach_m
-        s_start = min(float(lane_b @ u), float(self.samples[a2] @ u)) - r + reach
+        s_start = min(float(lane_b @ u), float(self.samples[a2] @ u)) - r
         s_start = max(s_start, float(xy @ u))  # already past it: turn from here
         start = lane_b + (s_start - float(lane_b @ u)) * u
         side = n if lateral > 0 else -n
@@ -297,7 +280,7 @@ class SweepExplorer:
         second = c2 - r * np.cos(phi2)[:, None] * side + r * np.sin(phi2)[:, None] * u
         arc = np.vstack([first, second])
         check = np.vstack([start, arc])
-        if (self._face_distance(check) < self.lane_clearance_m - reach - 0.01).any():
+        if (self._face_distance(check) < self.lane_clearance_m - 0.01).any():
             return None
         if grid is not None and grid is not self.grid and self._shut_by_clutter(check, grid).any():
             return None  # sonar-seen clutter in the way
@@ -324,13 +307,6 @@ class SweepExplorer:
         n = len(self.samples)
         d = [math.inf if j >= n else float(np.hypot(*(self.samples[j] - xy))) for j in self._beside[i]]
         return int(d[1] > d[0])
-
-    def piece_end(self, i: int) -> bool:
-        """Sample `i` is the first or last of its lane piece (where the lane meets a wall)."""
-        n = len(self.piece)
-        return bool(
-            i == 0 or i == n - 1 or self.piece[i - 1] != self.piece[i] or self.piece[i + 1] != self.piece[i]
-        )
 
     def reached_m(self, key: LaneKey | None) -> float:
         """How near the path's end counts as there: lanes are driven to their very end (by the wall)."""
@@ -422,110 +398,6 @@ def _lanes_along(
                 piece.append(k)
             k += 1
     return np.asarray(samples, np.float64).reshape(-1, 2), np.asarray(piece, np.int64)
-
-
-def fill_gaps(
-    grid: OccupancyGrid, samples: np.ndarray, piece: np.ndarray, radius_m: float, config: WanderConfig
-) -> tuple[np.ndarray, np.ndarray]:
-    """Lane pieces for the floor the evenly spaced lanes leave out of the body's reach (a body of
-    `radius_m` about centres on `grid`'s traversable cells): a strip along an obstacle's face that falls
-    between two lanes, or along the wall the lanes end at. Greedily, for the largest patch left out, the
-    straight piece along either axis on the traversable cells that reaches most of it; at most
-    `gap_lanes` pieces, each reaching at least `gap_min_m2` of floor. Returns the samples and pieces with
-    the new pieces appended."""
-    res = grid.resolution_m
-    free = grid.traversable
-    rc = radius_m / res
-    reach = ndimage.distance_transform_edt(~free) <= rc
-    cells = grid.to_cell(_densify(samples, piece, 0.5 * res))
-    cells = cells[grid.inside(cells)]
-    on_lane = np.zeros(free.shape, bool)
-    on_lane[cells[:, 0], cells[:, 1]] = True
-    # Lanes are driven to within a centimetre or two: what they reach, a little less.
-    covered = ndimage.distance_transform_edt(~on_lane) <= rc - 0.02 / res
-    min_cells = config.gap_min_m2 / res**2
-    merge = ndimage.generate_binary_structure(2, 2)
-    out_s, out_p = [samples], [piece]
-    k = int(piece.max()) + 1 if len(piece) else 0
-    for _ in range(config.gap_lanes):
-        missing = reach & ~covered
-        labels, n = ndimage.label(ndimage.binary_dilation(missing, merge, iterations=int(0.1 / res)))
-        if not n:
-            break
-        sizes = ndimage.sum(missing, labels, index=np.arange(1, n + 1))
-        best = int(np.argmax(sizes)) + 1
-        if sizes[best - 1] < min_cells:
-            break
-        patch = missing & (labels == best)
-        line = _best_line(patch, free, rc)
-        if line is None:
-            break
-        (r0, c0), (r1, c1), gain = line
-        if gain < min_cells:
-            break
-        xy0, xy1 = grid.to_xy(np.array([[r0, c0], [r1, c1]]))
-        n_pts = max(1, int(math.ceil(float(np.hypot(*(xy1 - xy0))) / config.lane_sample_m)))
-        pts = xy0 + np.linspace(0.0, 1.0, n_pts + 1)[:, None] * (xy1 - xy0)
-        out_s.append(pts)
-        out_p.append(np.full(len(pts), k))
-        k += 1
-        seg = np.zeros(free.shape, bool)
-        seg[min(r0, r1) : max(r0, r1) + 1, min(c0, c1) : max(c0, c1) + 1] = True
-        covered |= ndimage.distance_transform_edt(~seg) <= rc - 0.02 / res
-    return np.vstack(out_s), np.concatenate(out_p)
-
-
-def _best_line(
-    patch: np.ndarray, free: np.ndarray, rc: float
-) -> tuple[tuple[int, int], tuple[int, int], float] | None:
-    """The straight run of traversable cells along a row or a column that reaches most of `patch` (cells
-    within `rc` cells of it): (first cell, last cell, patch cells reached)."""
-    rows, cols = np.nonzero(patch)
-    pad = int(math.ceil(rc)) + 1
-    r_lo, r_hi = max(rows.min() - pad, 0), min(rows.max() + pad, patch.shape[0] - 1)
-    c_lo, c_hi = max(cols.min() - pad, 0), min(cols.max() + pad, patch.shape[1] - 1)
-    win = patch[r_lo : r_hi + 1, c_lo : c_hi + 1]
-    near = ndimage.distance_transform_edt(~win) <= rc  # centres from which the body reaches the patch
-    pr, pc = np.nonzero(win)
-    best = None
-    for axis in (0, 1):
-        lines = range(win.shape[0]) if axis == 0 else range(win.shape[1])
-        for i in lines:
-            ok = (
-                (free[r_lo + i, c_lo : c_hi + 1] & near[i])
-                if axis == 0
-                else (free[r_lo : r_hi + 1, c_lo + i] & near[:, i])
-            )
-            if not ok.any():
-                continue
-            edges = np.diff(np.concatenate([[0], ok.astype(np.int8), [0]]))
-            for a, b in zip(np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0] - 1, strict=True):
-                # Patch cells within rc of the segment from a to b on line i.
-                across, along = (pr, pc) if axis == 0 else (pc, pr)
-                off = np.maximum(np.maximum(a - along, along - b), 0)
-                gain = float(((across - i) ** 2 + off**2 <= rc * rc).sum())
-                if best is None or gain > best[2]:
-                    ends = (
-                        ((r_lo + i, c_lo + a), (r_lo + i, c_lo + b))
-                        if axis == 0
-                        else ((r_lo + a, c_lo + i), (r_lo + b, c_lo + i))
-                    )
-                    best = (ends[0], ends[1], gain)
-    return best
-
-
-def _densify(samples: np.ndarray, piece: np.ndarray, step_m: float) -> np.ndarray:
-    """Points every `step_m` along each lane piece (its samples joined by straight lines)."""
-    out = [samples]
-    for i in range(len(samples) - 1):
-        if piece[i] != piece[i + 1]:
-            continue
-        d = float(np.hypot(*(samples[i + 1] - samples[i])))
-        n = int(math.ceil(d / step_m))
-        if n > 1:
-            t = np.linspace(0.0, 1.0, n + 1)[1:-1, None]
-            out.append(samples[i] + t * (samples[i + 1] - samples[i]))
-    return np.vstack(out)
 
 
 def _beside(samples: np.ndarray, piece: np.ndarray, spacing_m: float) -> np.ndarray:

@@ -71,23 +71,22 @@ class WanderConfig:
     lane_skip_single: bool = (
         False  # ... or leave such runs to the frontier chooser while longer ones are left
     )
-    gap_lanes: int = 0  # at most this many extra lane pieces for floor the even lanes leave out (sweep.py)
-    gap_min_m2: float = 0.02  # ... each reaching at least this much of it
-    uturn_mapped_blocks: bool = True  # a mapped wall close ahead counts as a U-turn blocked
     lane_lookahead_m: float = 0.3  # pure-pursuit look-ahead along lanes (short: the lane ends count)
-    lane_entry_turn_rad: float = math.inf  # a lane entered at a piece's end with a turn sharper than this
-    # is driven to its entry first (to lane_end_m, braking), then along: pursuit's look-ahead cut the corner
     uturn: bool = True  # turn into the neighbouring lane on an arc (sweep.py `uturn`) instead of stop-turn-go
     uturn_peek_m: float = 0.6  # decide on the turn this far before the lane's end
     uturn_radius_m: float = 0.0  # the turn's corners (0: a half circle of half the lanes' distance)
     uturn_pick: str = "choose"
     uturn_end_offset_m: float = 0.6  # the two lanes' ends may lie this far apart along the lanes
-    uturn_lookahead_m: float = 0.05  # pursuit look-ahead on the turn: its radius plus this
-    uturn_mapped_disc: bool = False  # on a U-turn, the room to a mapped wall is to the body's circle (avoid)
-    uturn_keep_curvature: bool = False  # avoidance slowing the robot on a turn scales its turn rate too
+    uturn_lookahead_m: float = -0.05  # pursuit look-ahead on the turn: its radius plus this (+0.05 until
+    # session 5: with the fixes below, 1-2 cm of the lane end instead of 2-3)
     uturn_rate_frac: float = 0.9  # speed on the turn: this share of the cruise turn rate times its radius
-    uturn_reach_m: float = 0.0  # the turn's far point lies this far beyond the nearer lane end (pursuit
-    # cuts inside the arc; the turn is checked against the lane clearance less this)
+    # Session 5: the turn fell 5-8 cm short of the lane end by the wall (the floor strip there unswept):
+    uturn_keep_curvature: bool = True  # slowed on the turn (speed cap, avoidance), turn slower too: capping
+    # the speed alone had turned tighter than the arc
+    uturn_mapped_disc: bool = True  # on a turn, the room to a mapped wall is to the body's circle (avoid.py
+    # `mapped_disc`): the corridor's square front corners stopped it 4 cm short, facing the wall
+    uturn_mapped_blocks: bool = False  # a mapped wall ahead counts as the turn blocked (it had: 4 of 9
+    # blocks in a paper run, each shutting the new lane's first 0.6 m for two minutes)
 
 
 class ExplorationMemory:

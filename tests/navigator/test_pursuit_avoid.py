@@ -145,3 +145,18 @@ def test_on_a_lane_a_mapped_wall_steers_the_robot_away_only_when_it_is_nearly_to
     close = _points({2: 0.08})
     touching = avoid(0.3, 0.0, close, ROBOT, lane, turn_when_blocked=False, mapped=np.ones(len(close), bool))
     assert touching.omega_radps < -0.1
+
+
+def test_a_mapped_wall_by_the_front_corner_leaves_room_to_the_body_circle_with_mapped_disc() -> None:
+    # A wall point 0.23 m ahead and 0.24 m to the side: inside the square corridor (2 cm past the front)
+    # but 0.23 - sqrt(0.25² - 0.24²) = 0.16 m clear of the 0.25 m body circle.
+    pts = np.array([[0.23, 0.24]])
+    mapped = np.array([True])
+    square = avoid(0.2, 0.0, pts, ROBOT, AvoidConfig(), turn_when_blocked=False, mapped=mapped)
+    disc = avoid(0.2, 0.0, pts, ROBOT, AvoidConfig(mapped_disc=True), turn_when_blocked=False, mapped=mapped)
+    assert square.v_mps == 0.0 and square.blocked
+    assert disc.gap_m > square.gap_m + 0.1
+    assert disc.v_mps > 0.05
+    # Something the map does not show is still measured to the square corridor.
+    clutter = avoid(0.2, 0.0, pts, ROBOT, AvoidConfig(mapped_disc=True), turn_when_blocked=False)
+    assert clutter.v_mps == 0.0

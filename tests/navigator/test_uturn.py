@@ -72,8 +72,10 @@ def test_uturns_cut_the_time_spent_turning_in_place_at_lane_ends() -> None:
     turning_off, driven_off = _turning_in_place_s(off, 60.0)
     assert turning_on < 0.75 * turning_off, (turning_on, turning_off)
     # (The margin was 1 m until session 4: lanes no longer slow for the mapped wall beside them, which
-    # helps stop-turn-go as much as U-turns, so the gap narrowed to ~0.6 m in this room.)
-    assert driven_on > driven_off + 0.3, (driven_on, driven_off)
+    # helps stop-turn-go as much as U-turns, so the gap narrowed to ~0.6 m in this room; since session 5
+    # the turn slows where the wall is close instead of cutting inside the arc, and drives about as far as
+    # stop-turn-go while reaching the lane ends: test_uturns_reach_the_lane_ends_by_the_walls_...)
+    assert driven_on > driven_off - 0.1, (driven_on, driven_off)
 
 
 def _board_still_blocks(static_s: float) -> bool:
@@ -93,3 +95,46 @@ def _board_still_blocks(static_s: float) -> bool:
 def test_clutter_seen_to_stay_put_is_remembered_beyond_the_clutter_memory() -> None:
     assert _board_still_blocks(NavigatorConfig().clutter_static_s)
     assert not _board_still_blocks(0.0)
+
+
+def _sweep_reach(config: NavigatorConfig, seconds: float) -> tuple[float, float, int, int]:
+    """(how far short of the west and east lane ends the centre stayed, lane points shut on U-turns,
+    stalls)."""
+    core = NavigatorCore(ROOM, ROBOT, config)
+    body = KinematicRobot(ROBOT, ROOM, (0.6, 0.35, 0.0))
+    xs: list[float] = []
+    shut = 0
+    before = 0
+    turning = False
+
+    def track(_result) -> bool:  # noqa: ANN001 - StepResult
+        nonlocal shut, before, turning
+        xs.append(body.x)
+        now = int((core.explorer._blocked_until > 0).sum())
+        if turning and now > before:
+            shut += now - before
+        before, turning = now, core._uturn_start is not None
+        return False
+
+    run(core, body, seconds, until=track)
+    ends = core.explorer.samples[:, 0]
+    return min(xs) - ends.min(), ends.max() - max(xs), shut, body.stalls
+
+
+def test_uturns_reach_the_lane_ends_by_the_walls_without_shutting_the_next_lane() -> None:
+    new = NavigatorConfig(wander="explore")
+    old = replace(
+        new,
+        explore=replace(
+            new.explore, uturn_keep_curvature=False, uturn_mapped_disc=False, uturn_mapped_blocks=True
+        ),
+    )
+    west, east, shut, stalls = _sweep_reach(new, 60.0)
+    assert stalls == 0
+    assert west < 0.03 and east < 0.03, (west, east)
+    assert shut == 0, "an empty room: no U-turn shuts a lane"
+    west_old, east_old, shut_old, _ = _sweep_reach(old, 60.0)
+    # Before session 5 the turn tightened when avoidance slowed it (and the arc's speed cap did too), the
+    # corridor's square corners stopped it by the wall, and the wall counted as the lane blocked.
+    assert max(west_old, east_old) > max(west, east) + 0.03, (west_old, east_old, west, east)
+    assert shut_old > 0
