@@ -152,7 +152,7 @@ class DetectorCore:
         feats = self.splitter.split(feats, image, labels, origin, stamp_ns)
         tracks = self.tracker.update(feats, stamp_ns)
         looks = {t.track_id: self.splitter.resemblance(t.blob, image, labels, origin) for t in tracks}
-        per_track, picks = self.picker.pick(tracks, stamp_ns, predictions, looks)
+        per_track, picks = self.picker.pick(tracks, stamp_ns, predictions, looks, (w, h))
         by_track = {t.track_id: t for t in tracks}
         for p in picks:
             if p.confident:

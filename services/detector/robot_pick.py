@@ -10,7 +10,9 @@ The method took the largest blob; a person walking by breaks that. Here every tr
   look evidence -- optional: how much the blob's colours resemble the robot's, learnt while it was
   confidently picked and alone (`split.py`).
 The robot's confidence is the best track's score times how much it beats the runner-up and how long the
-evidence has been gathered. A blob too tall to be the robot (a person) or a merge is never confident. Turning on the spot (no translation) carries no information and is skipped.
+evidence has been gathered. A blob too tall to be the robot (a person), a merge, or one whose contact is on
+the frame's edge (the robot partly out of view) is never confident. Turning on the spot (no translation)
+carries no information and is skipped.
 """
 
 from __future__ import annotations
@@ -57,6 +59,9 @@ class PickParams:
     unsure_cap: float = 0.9
     """a blob that is a merge ("rest"), or the robot's part cut out of one with less than part_confident_frac
     of it visible, gets at most unsure_cap x gate: published, never `confident` (its contact may be wrong)"""
+    border_px: float = 1.0
+    """a blob whose ground contact lies within this of the frame's edge is capped the same way: the robot
+    is partly out of view there, and its contact the edge of the image, not the floor under it"""
     max_aspect: float = 2.2
     """a blob more than this many times taller than wide is capped the same way: a Pioneer (0.24 m tall,
     0.43 x 0.51 m) looks at most about 1.8 times taller than wide from a camera above the floor, a standing
@@ -126,6 +131,11 @@ class RobotPicker:
         f = (stamp_ns - s0) / (s1 - s0)
         return (v0 + f * (v1 - v0), w0 + f * (w1 - w0))
 
+    def _at_edge(self, contact: tuple[float, float], frame_size: tuple[int, int]) -> bool:
+        """The contact point lies on the frame's edge (within border_px)."""
+        (u, v), (w, h), b = contact, frame_size, self.p.border_px
+        return u < b or v < b or u > w - 1 - b or v > h - 1 - b
+
     def _update_evidence(self, ev: _Evidence, track: Track, robot_id: str, stamp_ns: int) -> None:
         dt = 0.0 if ev.last_ns is None else (stamp_ns - ev.last_ns) / 1e9
         ev.last_ns = stamp_ns
@@ -181,9 +191,11 @@ class RobotPicker:
         stamp_ns: int,
         predictions: dict[str, tuple[tuple[float, float], float]] | None = None,
         resemblance: dict[int, dict[str, float]] | None = None,
+        frame_size: tuple[int, int] | None = None,
     ) -> tuple[dict[int, float], list[Pick]]:
         """Score this frame's tracks. predictions: robot_id -> (predicted pixel (u, v), 1-sigma px);
-        resemblance: track_id -> robot_id -> how much the blob's colours resemble the robot's (0..1).
+        resemblance: track_id -> robot_id -> how much the blob's colours resemble the robot's (0..1);
+        frame_size: (width, height) px, for the blobs cut by the frame's edge.
 
         Returns (track_id -> best robot score, one Pick per robot that has a candidate track).
         """
@@ -238,6 +250,7 @@ class RobotPicker:
                 blob.merge == "rest"
                 or (blob.merge == "part" and blob.visible_frac < self.p.part_confident_frac)
                 or h > self.p.max_aspect * max(w, 1)
+                or (frame_size is not None and self._at_edge(blob.contact, frame_size))
             ):
                 conf = min(conf, self.p.unsure_cap * self.p.gate)
             taken.add(tid)

@@ -103,8 +103,11 @@ def test_the_robots_learnt_colours_tell_it_from_a_person_moving_in_step_with_it(
     assert pick.track_id == robot_id and pick.confident
 
 
-def _one_blob_driving(robots: dict[str, float], width: int, height: int):  # noqa: ANN202
-    """One blob moving as the robot drives (_robot_v); `robots`: robot id -> speed factor of its odometry."""
+def _one_blob_driving(  # noqa: ANN202
+    robots: dict[str, float], width: int, height: int, top: int = 200, frame: tuple[int, int] | None = None
+):
+    """One blob moving as the robot drives (_robot_v); `robots`: robot id -> speed factor of its odometry;
+    its top row `top`, in a frame of size `frame` (width, height) if given."""
     tracker, picker = Tracker(), RobotPicker(list(robots))
     u = 100.0
     for i in range(int(10 * FPS)):
@@ -115,10 +118,10 @@ def _one_blob_driving(robots: dict[str, float], width: int, height: int):  # noq
             picker.on_odometry(rid, stamp, v * factor, 0.0)
         u += v * 100 / FPS
         blob = BlobFeatures(
-            0, width * height, (int(u), 200, width, height), (u, 200 + height / 2), (u, 200 + height)
+            0, width * height, (int(u), top, width, height), (u, top + height / 2), (u, top + height - 1)
         )
         (track,) = tracker.update([blob], stamp)
-        _, picks = picker.pick([track], stamp)
+        _, picks = picker.pick([track], stamp, frame_size=frame)
     return {p.robot_id: p for p in picks}
 
 
@@ -126,6 +129,13 @@ def test_a_blob_too_tall_to_be_the_robot_is_never_confident() -> None:
     assert _one_blob_driving({"r1": 1.0}, 30, 24)["r1"].confident
     tall = _one_blob_driving({"r1": 1.0}, 20, 60)["r1"]  # a person walking in step with the robot
     assert not tall.confident and tall.confidence > 0
+
+
+def test_a_blob_cut_by_the_bottom_of_the_image_is_never_confident() -> None:
+    """The robot half out of view: the blob's lowest row is the image's last, not where it meets the floor."""
+    assert _one_blob_driving({"r1": 1.0}, 30, 24, top=400, frame=(640, 480))["r1"].confident
+    cut = _one_blob_driving({"r1": 1.0}, 30, 24, top=480 - 24, frame=(640, 480))["r1"]
+    assert not cut.confident and cut.confidence > 0
 
 
 def test_zone_target_is_raised_after_the_dwell_time_and_follows_the_track() -> None:
