@@ -1,6 +1,7 @@
 """The localizer service: `intercept service localizer --id r1 [--config FILE]`.
 
-Subscribes `robot/<id>/odom` and `robot/<id>/sonar`; publishes a PoseEstimate on `robot/<id>/pose` after
+Subscribes `robot/<id>/odom` and `robot/<id>/sonar`, and every robot's `robot/*/pose` (the other robots
+are known bodies in the sonar's view: bodies.py); publishes a PoseEstimate on `robot/<id>/pose` after
 every filter update and a downsampled ParticleCloud on `robot/<id>/particles` at ~2 Hz; raises
 LOCALIZATION_OK / LOCALIZATION_LOST events. All logic is in localizer.py (time from message stamps only).
 """
@@ -13,6 +14,7 @@ from typing import Any
 
 from pydantic import Field
 
+from schemas.keys import ALL
 from schemas.messages import Odometry, ParticleCloud, PoseEstimate, Sonar
 from schemas.prior_map import load_prior_map
 from schemas.robot_model import robot_model
@@ -100,6 +102,10 @@ def start(ctx: ServiceContext, settings: Settings) -> None:
             pose_pub.put(pose)
             state["stamp_ns"] = msg.stamp_ns
 
+    def on_any_pose(msg: PoseEstimate, key: str) -> None:
+        if state["loc"] is not None:
+            state["loc"].on_other_robot_pose(msg)
+
     def publish_cloud() -> None:
         stamp = state["stamp_ns"]
         if stamp is not None and stamp != state["cloud_stamp_ns"]:
@@ -108,5 +114,7 @@ def start(ctx: ServiceContext, settings: Settings) -> None:
 
     ctx.subscribe(ctx.keys.odom(robot_id), Odometry, on_odom)
     ctx.subscribe(ctx.keys.sonar(robot_id), Sonar, on_sonar)
+    if config.other_robots:
+        ctx.subscribe(ctx.keys.pose(ALL), PoseEstimate, on_any_pose)
     ctx.every(settings.particles_period_s, publish_cloud)
     threading.Thread(target=build, name="localizer-table", daemon=True).start()

@@ -22,6 +22,7 @@ from schemas.messages import EventKind, Odometry, ParticleCloud, PoseEstimate, S
 from schemas.prior_map import PriorMap
 from schemas.robot_model import RobotModel
 from services.localizer.ambiguity import Ambiguity, Verdict
+from services.localizer.bodies import BodyCaster
 from services.localizer.freespace import FreeSpace
 from services.localizer.particle_filter import Estimate, FilterConfig, ParticleFilter, wrap
 from services.localizer.raycast import Caster, ExactCaster, TableCaster
@@ -109,7 +110,19 @@ class Localizer:
         self.caster = caster or make_caster(prior_map, robot, config, cache_dir)
         res = config.table_res_m if config.caster == "table" else 0.05
         self.free_space = FreeSpace(prior_map, res_m=res, clearance_m=config.free_clearance_m)
-        self.filter = ParticleFilter(config, self.free_space, self.caster, np.random.default_rng(seed))
+        self.body_caster = (
+            BodyCaster(
+                self.max_range_m,
+                robot.sonar_cone_rad if config.sonar_cone else 0.0,
+                config.cone_rays,
+                config.max_incidence_rad,
+            )
+            if config.other_robots
+            else None
+        )
+        self.filter = ParticleFilter(
+            config, self.free_space, self.caster, np.random.default_rng(seed), self.body_caster
+        )
         self.ambiguity = (
             Ambiguity(config, prior_map.segments(), self.caster) if config.ambiguity_test else None
         )
@@ -130,6 +143,7 @@ class Localizer:
         self.lost_updates = 0
         self.held_updates = 0
         self.last_estimate: Estimate | None = None
+        self.other_robots: dict[str, PoseEstimate] = {}  # robot id -> its latest converged pose
         self.stats = UpdateStats()
 
     # ------------------------------------------------------------------------------------------ inputs
@@ -170,6 +184,30 @@ class Localizer:
             notices.append(self._set_converged(False, text))
         self.odom_history.append((msg.stamp_ns, pose))
         return [n for n in notices if n is not None]
+
+    def on_other_robot_pose(self, msg: PoseEstimate) -> None:
+        """Another robot's published pose: while it is converged on this map, its body is a known obstacle
+        in this robot's sonar view (ignored when `other_robots` is off, and for this robot's own pose)."""
+        if self.body_caster is None or msg.robot_id == self.robot_id:
+            return
+        if msg.converged and msg.map_id == self.prior_map.name[:64]:
+            self.other_robots[msg.robot_id] = msg
+        else:
+            self.other_robots.pop(msg.robot_id, None)
+
+    def other_robot_bodies(self, stamp_ns: int) -> np.ndarray | None:
+        """The other robots as circles (K, 3: x m, y m, radius m) from poses no older than the limit."""
+        if not self.other_robots:
+            return None
+        c = self.config
+        radius = c.other_robot_radius_m or self.robot.radius_m
+        max_age_ns = int(c.other_robot_max_age_s * 1e9)
+        bodies = [
+            (p.x_m, p.y_m, radius)
+            for p in self.other_robots.values()
+            if abs(stamp_ns - p.stamp_ns) <= max_age_ns
+        ]
+        return np.array(bodies, dtype=np.float64) if bodies else None
 
     def on_sonar(self, msg: Sonar) -> tuple[PoseEstimate | None, list[Notice]]:
         """Take a sonar message's readings (of the sonar set); run a filter update when enough are fresh."""
@@ -232,11 +270,16 @@ class Localizer:
         ranges = np.array([self.pending[i][0] for i in indices])
         self.pending.clear()
         self.filter_odom = now
-        est = self.filter.step(delta, mounts, ranges)
+        bodies = self.other_robot_bodies(stamp_ns)
+        est = self.filter.step(delta, mounts, ranges, bodies)
         self.stats.updates += 1
+        pose = np.array([[est.x_m, est.y_m, est.theta_rad]])
+        expected = self.filter.expected_ranges(pose, mounts, bodies)[0]
         if self.ambiguity is not None:
-            self.ambiguity.record(now, mounts, ranges)
-        notices = self._assess(est, mounts, ranges, self._jump_m(est, delta))
+            # The history is matched against the map alone: beams another robot explains stay out of it.
+            keep = slice(None) if bodies is None else ~self._explained_by_bodies(pose, mounts, ranges, bodies)
+            self.ambiguity.record(now, mounts[keep], ranges[keep])
+        notices = self._assess(est, expected, ranges, self._jump_m(est, delta))
         self.last_estimate = est
         return self.pose_message(stamp_ns, est), [n for n in notices if n is not None]
 
@@ -248,13 +291,21 @@ class Localizer:
         x, y, _ = compose((last.x_m, last.y_m, last.theta_rad), odom_delta)
         return math.hypot(est.x_m - x, est.y_m - y)
 
+    def _explained_by_bodies(
+        self, pose: np.ndarray, mounts: np.ndarray, ranges: np.ndarray, bodies: np.ndarray
+    ) -> np.ndarray:
+        """Beams (B,) whose reading, from `pose` (1, 3), is a known body's echo rather than the map's."""
+        body = self.body_caster.cast_poses(pose, mounts, bodies)[0]
+        return (body < self.filter.caster.cast_poses(pose, mounts)[0]) & (
+            np.abs(ranges - body) <= self.config.fit_tol_m
+        )
+
     def _assess(
-        self, est: Estimate, mounts: np.ndarray, ranges: np.ndarray, jump_m: float = 0.0
+        self, est: Estimate, expected: np.ndarray, ranges: np.ndarray, jump_m: float = 0.0
     ) -> list[Notice | None]:
-        """Update fit, confidence and the converged flag; relocalize after being lost for long."""
+        """Update fit (readings against the `expected` ranges from the estimate), confidence and the
+        converged flag; relocalize after being lost for long."""
         c = self.config
-        pose = np.array([[est.x_m, est.y_m, est.theta_rad]])
-        expected = self.filter.expected_ranges(pose, mounts)[0]
         agree = float(np.mean(np.abs(expected - ranges) <= c.fit_tol_m))
         self.fit_ema += c.fit_ema_alpha * (agree - self.fit_ema)
         self.confidence = float(np.clip(est.mass * self.fit_ema, 0.0, 1.0))

@@ -22,6 +22,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from services.localizer.bodies import BodyCaster
 from services.localizer.freespace import FreeSpace
 from services.localizer.raycast import Caster
 
@@ -152,6 +153,17 @@ class FilterConfig(BaseModel):
     )
     ambiguity_min_history: int = Field(default=10, ge=1, description="updates of history before converging")
     ambiguity_replace_frac: float = Field(default=0.5, ge=0, le=1, description="share moved to the rival")
+    # The other robots (bodies.py).
+    other_robots: bool = Field(
+        default=False,
+        description="the other robots' converged published poses are round bodies the sonar can see",
+    )
+    other_robot_radius_m: float | None = Field(
+        default=None, gt=0, description="their radius; None = this robot model's (a fleet of one type)"
+    )
+    other_robot_max_age_s: float = Field(
+        default=0.5, gt=0, description="a published pose older than this (by stamp) is not used"
+    )
     link_loss_s: float = Field(default=1.0, gt=0, description="odometry gap treated as link loss")
     reappear_random_frac: float = Field(default=0.5, ge=0, le=1, description="share re-spread after a loss")
     reappear_sigma_xy_m: float = Field(default=0.3, ge=0)
@@ -182,6 +194,7 @@ PROFILES: dict[str, dict[str, object]] = {
         "estimate_centre": "heaviest_cell",
         "lose_jump_m": 0.5,
         "ambiguity_converged_checks": 2,
+        "other_robots": True,
     },
 }
 
@@ -219,10 +232,18 @@ def gaussian_kernel_lut(sigma_m: float, step_m: float, max_m: float) -> np.ndarr
 class ParticleFilter:
     """Particles (x m, y m, θ rad) with weights, on one map's free space, with one ray caster."""
 
-    def __init__(self, config: FilterConfig, free_space: FreeSpace, caster: Caster, rng: np.random.Generator):
+    def __init__(
+        self,
+        config: FilterConfig,
+        free_space: FreeSpace,
+        caster: Caster,
+        rng: np.random.Generator,
+        body_caster: BodyCaster | None = None,
+    ):
         self.config = config
         self.free_space = free_space
         self.caster = caster
+        self.body_caster = body_caster
         self.rng = rng
         self.max_range_m = caster.max_range_m
         # The 1-D Gaussian kernel per millimetre of range difference, and the mixture's hit term from it.
@@ -289,16 +310,27 @@ class ParticleFilter:
         self.particles[:, 2] = wrap(th + dth)
 
     # ------------------------------------------------------------------------------------------ update
-    def expected_ranges(self, poses: np.ndarray, mounts: np.ndarray) -> np.ndarray:
-        """Ray-cast ranges in metres (P, B) for poses (P, 3) and sonar mounting poses (B, 3), robot frame."""
-        return self.caster.cast_poses(poses, mounts)
+    def expected_ranges(
+        self, poses: np.ndarray, mounts: np.ndarray, bodies: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Ray-cast ranges in metres (P, B) for poses (P, 3) and sonar mounting poses (B, 3), robot frame;
+        the nearer of the map and the known round `bodies` (K, 3: x, y, radius m) when given."""
+        expected = self.caster.cast_poses(poses, mounts)
+        if self._has_bodies(bodies):
+            expected = np.minimum(expected, self.body_caster.cast_poses(poses, mounts, bodies))
+        return expected
 
-    def update(self, mounts: np.ndarray, ranges_m: np.ndarray) -> float:
-        """Weight particles by the sonar readings; returns the mean per-beam likelihood (for recovery).
+    def update(self, mounts: np.ndarray, ranges_m: np.ndarray, bodies: np.ndarray | None = None) -> float:
+        """Weight particles by the sonar readings (the map's ranges, or a known body's where nearer); returns
+        the mean per-beam likelihood (for recovery).
 
         Ranges are compared in whole millimetres, so |measured − expected| indexes the kernel table directly.
         """
         expected_mm = self.caster.cast_poses_mm(self.particles, mounts)
+        if self._has_bodies(bodies):
+            expected_mm = np.minimum(
+                expected_mm, self.body_caster.cast_poses_mm(self.particles, mounts, bodies)
+            )
         measured_mm = np.rint(np.clip(ranges_m, 0.0, self.max_range_m) * 1000.0).astype(np.int32)
         diff_mm = expected_mm.astype(np.int32)
         diff_mm -= measured_mm
@@ -315,6 +347,9 @@ class ParticleFilter:
             self.weights = raw / total
         self.last_beam_likelihood = float(per_beam)
         return self.last_beam_likelihood
+
+    def _has_bodies(self, bodies: np.ndarray | None) -> bool:
+        return self.body_caster is not None and bodies is not None and len(bodies) > 0
 
     def _kernel_sum(self, diff_mm: np.ndarray) -> tuple[np.ndarray, float]:
         """Paper: Σ over beams of the kernel LUT at |measured − expected|."""
@@ -439,11 +474,15 @@ class ParticleFilter:
 
     # -------------------------------------------------------------------------------------- one cycle
     def step(
-        self, odom_delta: tuple[float, float, float], mounts: np.ndarray, ranges_m: np.ndarray
+        self,
+        odom_delta: tuple[float, float, float],
+        mounts: np.ndarray,
+        ranges_m: np.ndarray,
+        bodies: np.ndarray | None = None,
     ) -> Estimate:
         """One cycle of the method: drift, update, estimate, resample, diffuse."""
         self.drift(*odom_delta)
-        self.update(mounts, ranges_m)
+        self.update(mounts, ranges_m, bodies)
         est = self.estimate()
         self.resample()
         self.diffuse()

@@ -157,6 +157,8 @@ class Mission:
                 if not isinstance(msg, PoseEstimate):
                     continue
                 pose = msg
+                for other in self.robots.values():
+                    other.localizer.on_other_robot_pose(pose)  # each localizer hears robot/*/pose
                 if pose.converged:
                     tx, ty, tth = self._truth_at(rid, (pose.stamp_ns - stamp_ns(0.0)) / 1e9)
                     self.truth.track_err_m[rid].append(math.hypot(pose.x_m - tx, pose.y_m - ty))

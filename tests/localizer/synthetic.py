@@ -15,6 +15,7 @@ from schemas.prior_map import PriorMap
 from schemas.robot_model import RobotModel
 from services.localizer.freespace import distance_to_segments
 from services.localizer.raycast import cast_rays
+from sim.geometry import ray_cast
 
 ROOM = PriorMap(
     name="room",
@@ -45,6 +46,7 @@ class SyntheticRobot:
         self.odom = np.zeros(3)
         self.stamp_ns = 1_000_000_000
         self.segments = prior_map.segments()
+        self.others: list[tuple[float, float, float]] = []  # round bodies (x, y, radius m) the sonar sees
 
     def step(self, v_mps: float, omega_radps: float, dt_s: float = 0.1) -> tuple[Odometry, Sonar]:
         """Move (not into walls), then report odometry (3 % scale error on turning) and noisy sonar ranges."""
@@ -68,7 +70,7 @@ class SyntheticRobot:
         return odom, self.sonar()
 
     def sonar(self) -> Sonar:
-        """All 8 front sonars from the true pose, σ = 2 cm noise."""
+        """All 8 front sonars from the true pose (walls and `others`), σ = 2 cm noise."""
         x, y, th = self.true
         units = self.robot.front_sonars()
         mx, my = np.array([u.x_m for u in units]), np.array([u.y_m for u in units])
@@ -76,6 +78,11 @@ class SyntheticRobot:
         sy = y + math.sin(th) * mx + math.cos(th) * my
         heading = th + np.array([u.heading_rad for u in units])
         r = cast_rays(self.segments, sx, sy, heading, self.robot.sonar_max_range_m)
+        if self.others:
+            dirs = np.column_stack([np.cos(heading), np.sin(heading)])
+            r = np.minimum(
+                r, ray_cast(np.column_stack([sx, sy]), dirs, np.empty((0, 4)), np.array(self.others))[0]
+            )
         r = np.clip(r + self.rng.normal(0, 0.02, len(units)), 0.0, self.robot.sonar_max_range_m)
         ranges = {u.index: float(v) for u, v in zip(units, r, strict=True)}
         return Sonar(

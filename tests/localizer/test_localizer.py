@@ -7,9 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from schemas.messages import EventKind, Odometry, Sonar
+from schemas.messages import EventKind, Odometry, PoseEstimate, Sonar
 from schemas.robot_model import robot_model
 from services.localizer.ambiguity import Verdict
+from services.localizer.freespace import distance_to_segments
 from services.localizer.localizer import Localizer
 from services.localizer.particle_filter import profile_config
 from services.localizer.raycast import TableCaster
@@ -145,6 +146,66 @@ def test_a_tracked_pose_gives_way_only_to_a_rival_that_leads_on_tests_in_a_row()
     assert tested[:3] == [(True, 0), (True, 0), (True, 0)], tested
     assert tested[3] == (False, 1), tested
     assert any("another pose" in n.text for n in log)
+
+
+def _other_robot(stamp_ns: int, x: float, y: float, converged: bool = True) -> PoseEstimate:
+    return PoseEstimate(
+        stamp_ns=stamp_ns,
+        robot_id="r2",
+        map_id=ROOM.name,
+        x_m=x,
+        y_m=y,
+        theta_rad=0.0,
+        covariance=(0.0,) * 9,
+        converged=converged,
+        confidence=0.9,
+        n_particles=1000,
+    )
+
+
+@pytest.mark.parametrize("known", [False, True])
+def test_another_robots_echoes_count_for_the_pose_that_explains_them(known):
+    """A converged robot turns on the spot beside a parked one. Told where it is (its published pose), the
+    localizer expects its echoes: the readings keep fitting and they stay out of the ambiguity history."""
+    loc = make_localizer("default", seed=3)
+    bot = SyntheticRobot(ROBOT, 3, start=(1.5, 1.2, 0.0))
+    drive(loc, bot, 150)
+    assert loc.converged
+    x, y, th = bot.true
+    spots = [
+        (x + math.cos(th + a), y + math.sin(th + a)) for a in np.linspace(0, 2 * math.pi, 16, endpoint=False)
+    ]
+    cx, cy = next(p for p in spots if distance_to_segments(np.array([p]), bot.segments)[0] > 0.4)
+    bot.others = [(cx, cy, ROBOT.radius_m)]
+    fits, errors = [], []
+    for _ in range(80):
+        odom, sonar = bot.step(0.0, 0.6)
+        if known:
+            loc.on_other_robot_pose(_other_robot(odom.stamp_ns, cx, cy))
+        loc.on_odometry(odom)
+        est, _ = loc.on_sonar(sonar)
+        if est is not None:
+            fits.append(loc.fit_ema)
+            errors.append(math.hypot(est.x_m - bot.true[0], est.y_m - bot.true[1]))
+    history_beams = sum(len(r) for _, r in loc.ambiguity.history)
+    assert max(errors) < 0.1
+    if known:
+        assert min(fits) > 0.93 and history_beams < 8 * loc.config.ambiguity_history_updates
+    else:
+        assert min(fits) < 0.85 and history_beams == 8 * loc.config.ambiguity_history_updates
+
+
+def test_only_fresh_converged_poses_of_other_robots_are_bodies():
+    loc = make_localizer("default")
+    loc.on_other_robot_pose(_other_robot(1_000_000_000, 2.0, 2.0))
+    loc.on_other_robot_pose(_other_robot(1_000_000_000, 3.0, 3.0).model_copy(update={"robot_id": "r1"}))
+    assert loc.other_robot_bodies(1_400_000_000).tolist() == [[2.0, 2.0, ROBOT.radius_m]]
+    assert loc.other_robot_bodies(1_600_000_000) is None  # older than other_robot_max_age_s
+    loc.on_other_robot_pose(_other_robot(1_500_000_000, 2.1, 2.0, converged=False))
+    assert loc.other_robot_bodies(1_500_000_000) is None  # a lost robot does not know where it is
+    off = make_localizer("default", other_robots=False)
+    off.on_other_robot_pose(_other_robot(1_000_000_000, 2.0, 2.0))
+    assert off.other_robot_bodies(1_000_000_000) is None
 
 
 def _odom(stamp_ns: int, x: float, y: float, th: float) -> Odometry:
