@@ -9,8 +9,9 @@ experiment:
 2. **Targets** (`--targets N`): random reachable floor points that some camera sees are "clicked" at their
    true pixel in that camera; each robot in turn intercepts its targets. A target succeeds when the robot's
    body covers the clicked pixel in that camera's image (the published criterion), judged on the rendered
-   truth labels of that frame drawn without the people (a person waiting in front of the robot hides it
-   but does not undo the arrival); each target also says what the camera showed at the pixel.
+   truth labels of that frame drawn with that robot's body alone (a person waiting in front of it, or the
+   other robot passing, hides it but does not undo the arrival); each target also says what the camera
+   showed at the pixel.
 
 Metrics (one JSON object with `--json`; a PNG report): localization convergence and tracking error; coverage
 over time; ground-click error of the published bucket method and of the default method; per target success,
@@ -39,7 +40,7 @@ from schemas.messages import EventKind, LookupRequest, PoseEstimate, Target, Tar
 from services.mapstore.core import CoreConfig, MapStore
 from services.mapstore.storage import SampleStore
 from services.navigator.planner import path_length_m, plan
-from sim.evaluation.stack import CameraStack, RobotStack, nearest_label_pixel, stamp_ns
+from sim.evaluation.stack import CameraStack, RobotStack, nearest_label_pixel, shared_casters, stamp_ns
 from sim.simulation import Simulation
 from sim.truth import label_legend
 from sim.world import World, load_world
@@ -48,6 +49,7 @@ TICK_S = 0.1  # one SIP period: sense, act
 PROBE_PERIOD_S = 2.0
 REFIT_PERIOD_S = 2.0
 COVERAGE_PERIOD_S = 15.0
+DEFAULT_TABLE_CACHE = "var/cache/localizer"  # where the localizer service and its evaluation keep them
 FLOOR_STEP_M = 0.1  # spacing of the ground points used to measure clicks and coverage
 
 
@@ -100,13 +102,23 @@ class Mission:
         camera_fps: float = 5.0,
         db_path: str | Path | None = None,
         wander: str = "explore",
+        table_cache_dir: str | None = None,
     ) -> None:
         self.world = world if isinstance(world, World) else load_world(world)
         self.seed = seed
         self.sim = Simulation(self.world, seed=seed)
         self.prior = self.world.load_prior_map()
+        casters = shared_casters(self.prior, [r.model for r in self.world.robots], profile, table_cache_dir)
         self.robots = {
-            spec.id: RobotStack(spec.id, spec.model, self.prior, profile, seed * 100 + i, wander=wander)
+            spec.id: RobotStack(
+                spec.id,
+                spec.model,
+                self.prior,
+                profile,
+                seed * 100 + i,
+                wander=wander,
+                caster=casters[spec.model],
+            )
             for i, spec in enumerate(self.world.robots)
         }
         robot_ids = tuple(self.robots)
@@ -271,15 +283,7 @@ class Mission:
             last = here
         elapsed = self.sim.t_s - t0
         x, y, _ = self.sim.true_pose(robot_id)
-        seen = self.sim.render(cam_id)
-        u, v = int(round(pixel[0])), int(round(pixel[1]))
-        label = int(seen.labels[v, u])
-        # The published criterion is geometric: the robot's body covers the clicked pixel. A person standing
-        # between the camera and the robot (people now wait for a robot in their way) hides it from view but
-        # does not undo the arrival, so the robot is judged in the same frame drawn without the people.
-        robots_only = self.sim.renderer(cam_id).render(self.sim.t_s, self.sim.robot_bodies(), {}, noise=False)
-        mine = self._robot_label[robot_id]
-        covered = int(robots_only.labels[v, u]) == mine
+        covered, miss_px, seen_at = judge_arrival(self.sim, self._legend, robot_id, cam_id, pixel)
         return TargetResult(
             robot_id=robot_id,
             cam_id=cam_id,
@@ -291,8 +295,8 @@ class Mission:
             time_s=elapsed,
             shortest_time_s=shortest_s,
             reason=reason,
-            seen_at_pixel=self._legend.get(label, "background"),
-            miss_px=0.0 if covered else nearest_label_pixel(robots_only.labels, mine, pixel),
+            seen_at_pixel=seen_at,
+            miss_px=miss_px,
             converged_frac=converged / ticks if ticks else 1.0,
             travelled_m=travelled_m,
         )
@@ -392,6 +396,23 @@ _FINAL = {
 }
 
 
+def judge_arrival(
+    sim: Simulation, legend: dict[int, str], robot_id: str, cam_id: str, pixel: tuple[float, float]
+) -> tuple[bool, float, str]:
+    """Whether the robot's body covers `pixel` in `cam_id`'s image now; how far its silhouette is from the
+    pixel (0 when covered); what the camera shows at the pixel (`legend` name, or background)."""
+    u, v = int(round(pixel[0])), int(round(pixel[1]))
+    label = int(sim.render(cam_id).labels[v, u])
+    # The published criterion is geometric: the robot's body covers the clicked pixel. A person or another
+    # robot between the camera and the robot (people wait for a robot in their way; the other robots wander
+    # on) hides it from view but does not undo the arrival, so the robot is judged in the same frame drawn
+    # with its body alone (the renderer labels the robots it draws 1, 2, ...).
+    body = [b for b in sim.robot_bodies() if b.robot_id == robot_id]
+    alone = sim.renderer(cam_id).render(sim.t_s, body, {}, noise=False).labels
+    covered = int(alone[v, u]) == 1
+    return covered, 0.0 if covered else nearest_label_pixel(alone, 1, pixel), legend.get(label, "background")
+
+
 def _q(values: np.ndarray | list[float], q: float) -> float | None:
     arr = np.asarray(values, dtype=np.float64)
     arr = arr[np.isfinite(arr)]
@@ -436,10 +457,14 @@ def run_mission(
     target_timeout_s: float = 120.0,
     progress: bool = True,
     report: Path | None = None,
+    table_cache_dir: str | None = None,
 ) -> dict:
-    """Wander, then intercept `targets` targets; the metrics as a dict."""
+    """Wander, then intercept `targets` targets; the metrics as a dict. The localizers' range tables are
+    read from `table_cache_dir` when there (built and written there otherwise; None = built every run)."""
     wall0 = time.monotonic()
-    mission = Mission(world, seed=seed, profile=profile, camera_fps=camera_fps)
+    mission = Mission(
+        world, seed=seed, profile=profile, camera_fps=camera_fps, table_cache_dir=table_cache_dir
+    )
     bar = Progress(wander_minutes * 60, f"{mission.world.name} seed {seed} wander", progress)
     mission.run_for(wander_minutes * 60, bar)
     bar.close()
@@ -680,6 +705,11 @@ def main(argv: list[str]) -> int:
     )
     p.add_argument("--no-report", action="store_true", help="write no PNG")
     p.add_argument(
+        "--table-cache-dir",
+        default=DEFAULT_TABLE_CACHE,
+        help=f"the localizers' range tables, built once per map (default {DEFAULT_TABLE_CACHE}; '' = rebuild)",
+    )
+    p.add_argument(
         "--jobs",
         type=int,
         default=1,
@@ -717,10 +747,17 @@ def main(argv: list[str]) -> int:
             None
             if args.no_report
             else (args.report or Path("reports") / f"mission-{world_name}-s{seed}.png"),
+            args.table_cache_dir or None,
         )
         for seed in seeds
     ]
     wall0 = time.monotonic()
+    if args.jobs > 1 and args.table_cache_dir:
+        # Build (or load) the range tables once before the workers start, so they only read the cache.
+        world = load_world(args.world)
+        shared_casters(
+            world.load_prior_map(), [r.model for r in world.robots], args.profile, args.table_cache_dir
+        )
     if args.jobs <= 1:
         runs = [run_mission(*job) for job in jobs]
     else:

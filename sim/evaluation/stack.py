@@ -34,8 +34,9 @@ from services.bridge.core import (
 )
 from services.bridge.sip import SipDecoder
 from services.detector.core import DetectorConfig, DetectorCore
-from services.localizer.localizer import Localizer
+from services.localizer.localizer import Localizer, make_caster
 from services.localizer.particle_filter import profile_config
+from services.localizer.raycast import Caster
 from services.mapstore.core import MapStore
 from services.navigator.core import NavEvent, NavigatorConfig, NavigatorCore, StepResult
 from sim.arcos_packets import encode_sip
@@ -92,13 +93,20 @@ class RobotStack:
         seed: int,
         wander: str = "explore",
         cache_dir: str | None = None,
+        caster: Caster | None = None,
     ) -> None:
         self.robot_id = robot_id
         self.model: RobotModel = robot_model(model_name)
         self.bridge = BridgePath(robot_id, self.model)
         self.limits = velocity_limits(self.model, 1.0, math.radians(100))  # the bridge's default limits
         self.localizer = Localizer(
-            prior_map, self.model, profile_config(profile), robot_id, seed=seed, cache_dir=cache_dir
+            prior_map,
+            self.model,
+            profile_config(profile),
+            robot_id,
+            seed=seed,
+            cache_dir=cache_dir,
+            caster=caster,
         )
         self.navigator = NavigatorCore(
             prior_map,
@@ -154,6 +162,17 @@ class RobotStack:
             for cam in cams:
                 req = LookupRequest(stamp_ns=stamp_ns(t_s), cam_id=cam, direction="ground_to_pixel", point=xy)
                 self.navigator.on_table_answer(xy, store.lookup(req).known)
+
+
+def shared_casters(
+    prior_map: PriorMap, model_names: list[str], profile: str, cache_dir: str | None
+) -> dict[str, Caster]:
+    """One ray caster per robot model (robots of one model share its range table; built or loaded once)."""
+    config = profile_config(profile)
+    return {
+        name: make_caster(prior_map, robot_model(name), config, cache_dir)
+        for name in dict.fromkeys(model_names)
+    }
 
 
 def _sip_bytes(model: RobotModel, snap: SipSnapshot) -> bytes:

@@ -7,7 +7,10 @@ import subprocess
 
 import numpy as np
 
-from sim.evaluation.mission import Mission
+from sim.evaluation.mission import Mission, judge_arrival
+from sim.simulation import Simulation
+from sim.truth import label_legend
+from sim.world import load_world
 from tests.support import REPO, intercept_argv
 
 
@@ -63,3 +66,24 @@ def test_the_coverage_measure_gives_the_answers_a_client_gets_one_lookup_at_a_ti
         assert np.array_equal(np.isnan(batch), np.isnan(single)), method
         assert np.allclose(batch[~np.isnan(batch)], single[~np.isnan(single)], atol=1e-9), method
     assert np.isfinite(mission.click_errors("cam0", "default")["errors"]).any()
+
+
+def test_a_robot_hidden_behind_another_still_covers_the_clicked_pixel():
+    """The judge draws the target's robot alone: the other robot passing in front hides it from the camera
+    but does not undo the arrival (as with people); a robot elsewhere does not cover the pixel."""
+    world = load_world("office")
+    sim, cam = Simulation(world, seed=0), world.cameras[0]
+    legend = label_legend(world)
+    r1, r2 = sim.robots["r1"], sim.robots["r2"]
+    r2.x_m, r2.y_m = cam.look_at_m[0], cam.look_at_m[1]
+    toward = np.array(cam.position_m[:2]) - np.array(cam.look_at_m[:2])
+    toward /= np.linalg.norm(toward)
+    r1.x_m, r1.y_m = map(float, np.array(cam.look_at_m[:2]) + 3.0 * toward)  # out of the way first
+    vs, us = np.nonzero(sim.render(cam.id).labels == 2)
+    pixel = (float(us[np.argmax(vs)]), float(vs.max()))  # r2's lowest pixel: its near edge on the floor
+    assert judge_arrival(sim, legend, "r2", cam.id, pixel) == (True, 0.0, "robot:r2")
+    r1.x_m, r1.y_m = map(float, np.array(cam.look_at_m[:2]) + 0.55 * toward)  # r1 just in front of it
+    assert judge_arrival(sim, legend, "r2", cam.id, pixel) == (True, 0.0, "robot:r1")
+    r2.x_m, r2.y_m = map(float, np.array(cam.look_at_m[:2]) - 2.0 * toward)  # r2 well behind
+    covered, miss_px, seen = judge_arrival(sim, legend, "r2", cam.id, pixel)
+    assert not covered and miss_px > 0 and seen == "robot:r1"
