@@ -10,7 +10,8 @@ The method took the largest blob; a person walking by breaks that. Here every tr
   look evidence -- optional: how much the blob's colours resemble the robot's, learnt while it was
   confidently picked and alone (`split.py`).
 The robot's confidence is the best track's score times how much it beats the runner-up and how long the
-evidence has been gathered. A blob too tall to be the robot (a person), a merge, or one whose contact is on
+evidence has been gathered. Frames where neither the blob nor the robot moves count as watched time but
+not as agreement. A blob too tall to be the robot (a person), a merge, or one whose contact is on
 the frame's edge (the robot partly out of view) is never confident. Turning on the spot (no translation)
 carries no information and is skipped.
 """
@@ -146,7 +147,13 @@ class RobotPicker:
         v, w = speed
         if v < 0.5 * self.p.moving_v_mps and w > 0.2:
             return  # turning on the spot: the contact point barely moves either way
-        agree = 1.0 - abs(_soft(v, self.p.moving_v_mps) - _soft(blob_pxps, self.p.moving_pxps))
+        robot_moves, blob_moves = _soft(v, self.p.moving_v_mps), _soft(blob_pxps, self.p.moving_pxps)
+        if robot_moves == 0.0 and blob_moves == 0.0:
+            # Watched, but neither moving says nothing about which blob is the robot: a still blob beside a
+            # waiting robot (a relit patch, a ghost, a parked box) must not earn the robot's evidence.
+            ev.observed_s = min(ev.observed_s + dt, 10 * self.p.min_evidence_s)
+            return
+        agree = 1.0 - abs(robot_moves - blob_moves)
         ev.series.append((stamp_ns, blob_pxps, v))
         while ev.series and stamp_ns - ev.series[0][0] > self.p.corr_window_s * 1e9:
             ev.series.popleft()

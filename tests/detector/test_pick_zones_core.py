@@ -62,6 +62,18 @@ def test_without_motion_evidence_the_pick_is_not_confident() -> None:
     assert not picks[0].confident
 
 
+def test_a_still_blob_beside_a_waiting_robot_earns_no_evidence() -> None:
+    """The robot stands still; a blob that never moves (a relit patch, a ghost) agrees with it in every
+    frame, which says nothing: it stays unconfirmed, while the robot driving off would have told them apart."""
+    tracker, picker = Tracker(), RobotPicker(["r1"])
+    for i in range(int(20 * FPS)):
+        stamp = int(i * 1e9 / FPS)
+        picker.on_odometry("r1", stamp, 0.0, 0.0)
+        tracks = tracker.update([_blob(300, 200)], stamp)
+        scores, picks = picker.pick(tracks, stamp)
+    assert not picks[0].confident and scores[tracks[0].track_id] < 0.5
+
+
 def test_predicted_pixel_decides_between_two_still_blobs() -> None:
     tracker, picker = Tracker(), RobotPicker(["r1"])
     for i in range(30):
