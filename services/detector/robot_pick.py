@@ -66,7 +66,8 @@ class PickParams:
     max_aspect: float = 2.2
     """a blob more than this many times taller than wide is capped the same way: a Pioneer (0.24 m tall,
     0.43 x 0.51 m) looks at most about 1.8 times taller than wide from a camera above the floor, a standing
-    person 2-4 times from the oblique views security cameras have (raise it for a robot with a mast)"""
+    person 2-4 times from the oblique views security cameras have (raise it for a robot with a mast); such
+    a blob's motion evidence may fall but not rise"""
 
 
 def _soft(x: float, half: float) -> float:
@@ -137,6 +138,11 @@ class RobotPicker:
         (u, v), (w, h), b = contact, frame_size, self.p.border_px
         return u < b or v < b or u > w - 1 - b or v > h - 1 - b
 
+    def _too_tall(self, track: Track) -> bool:
+        """The blob is too tall for its width to be the robot (a person)."""
+        w, h = track.blob.bbox[2], track.blob.bbox[3]
+        return h > self.p.max_aspect * max(w, 1)
+
     def _update_evidence(self, ev: _Evidence, track: Track, robot_id: str, stamp_ns: int) -> None:
         dt = 0.0 if ev.last_ns is None else (stamp_ns - ev.last_ns) / 1e9
         ev.last_ns = stamp_ns
@@ -165,6 +171,10 @@ class RobotPicker:
                 corr = float(np.corrcoef(b, r)[0, 1])
                 sample = 0.5 * agree + 0.5 * max(corr, 0.0)
         a = min(1.0, dt / self.p.evidence_tau_s)
+        if self._too_tall(track):
+            # A person walking in step with the robot earns nothing by it: when its blob shrinks (it stops,
+            # and only its feet and shadow stay foreground) it must not start out as the robot.
+            sample = min(sample, ev.value)
         ev.value += a * (sample - ev.value)
         ev.observed_s = min(ev.observed_s + dt, 10 * self.p.min_evidence_s)
 
@@ -251,12 +261,12 @@ class RobotPicker:
                 seen = max(seen, 0.5)  # a prediction alone is evidence even before any motion is seen
             margin = min(1.0, (best - second) / self.p.margin_full)
             conf = float(np.clip(best * margin * seen, 0.0, 1.0))
-            blob = next(t.blob for t in tracks if t.track_id == tid)
-            w, h = blob.bbox[2], blob.bbox[3]
+            track = next(t for t in tracks if t.track_id == tid)
+            blob = track.blob
             if (
                 blob.merge == "rest"
                 or (blob.merge == "part" and blob.visible_frac < self.p.part_confident_frac)
-                or h > self.p.max_aspect * max(w, 1)
+                or self._too_tall(track)
                 or (frame_size is not None and self._at_edge(blob.contact, frame_size))
             ):
                 conf = min(conf, self.p.unsure_cap * self.p.gate)

@@ -143,6 +143,25 @@ def test_a_blob_too_tall_to_be_the_robot_is_never_confident() -> None:
     assert not tall.confident and tall.confidence > 0
 
 
+def test_a_person_who_walked_in_step_with_the_robot_is_not_it_when_their_blob_shrinks() -> None:
+    """A tall blob earns no evidence: when the person stops and only their feet and shadow stay foreground
+    (a blob of the robot's shape), it does not start out as the robot."""
+    tracker, picker = Tracker(), RobotPicker(["r1"])
+    u = 100.0
+    for i in range(int(12 * FPS)):
+        t = i / FPS
+        stamp = int(t * 1e9)
+        v = _robot_v(t)
+        picker.on_odometry("r1", stamp, v if t < 8 else 0.3, 0.0)
+        u += v * 100 / FPS if t < 8 else 0.0
+        w, h = (20, 60) if t < 8 else (14, 12)
+        blob = BlobFeatures(0, w * h, (int(u), 200, w, h), (u, 200 + h / 2), (u, 200 + h - 1))
+        (track,) = tracker.update([blob], stamp)
+        _, picks = picker.pick([track], stamp)
+        if t >= 8:
+            assert not picks[0].confident, t
+
+
 def test_a_blob_cut_by_the_bottom_of_the_image_is_never_confident() -> None:
     """The robot half out of view: the blob's lowest row is the image's last, not where it meets the floor."""
     assert _one_blob_driving({"r1": 1.0}, 30, 24, top=400, frame=(640, 480))["r1"].confident
