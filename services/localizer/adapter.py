@@ -20,6 +20,7 @@ from schemas.prior_map import load_prior_map
 from schemas.robot_model import robot_model
 from services.localizer.localizer import Localizer, Notice
 from services.localizer.particle_filter import PROFILES, profile_config
+from services.localizer.raycast import DEFAULT_CACHE_DIR
 from services.runtime import ServiceContext, ServiceSettings
 
 SERVICE = "localizer"
@@ -38,7 +39,7 @@ class Settings(ServiceSettings):
     overrides: dict[str, Any] = Field(
         default_factory=dict, description="FilterConfig fields on top of the profile"
     )
-    table_cache_dir: str = Field(default="var/cache/localizer", description="where range tables are cached")
+    table_cache_dir: str = Field(default=DEFAULT_CACHE_DIR, description="where range tables are cached")
     particles_period_s: float = Field(default=0.5, gt=0, description="particle cloud publishing period")
     particles_max: int = Field(default=300, ge=1, le=5000)
     seed: int = 0

@@ -34,12 +34,12 @@ import numpy as np
 from schemas.robot_model import robot_model
 from services.localizer.localizer import Localizer
 from services.localizer.particle_filter import FilterConfig, profile_config
+from services.localizer.raycast import DEFAULT_CACHE_DIR
 from sim.evaluation.stack import BridgePath
 
 TOL_XY_M = 0.25
 TOL_THETA_RAD = 0.25
 HOLD_UPDATES = 10
-DEFAULT_CACHE = "var/cache/localizer"
 
 
 @dataclass
@@ -252,7 +252,7 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--kidnap-after", type=int, default=120, help="filter updates before the kidnap")
     ap.add_argument("--window", type=int, default=120, help="filter updates after the kidnap")
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--cache-dir", default=DEFAULT_CACHE, help="range-table cache")
+    ap.add_argument("--cache-dir", default=DEFAULT_CACHE_DIR, help="range-table cache")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--episodes", action="store_true", help="include per-seed records")
     args = ap.parse_args(argv)

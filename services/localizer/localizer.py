@@ -274,11 +274,14 @@ class Localizer:
         est = self.filter.step(delta, mounts, ranges, bodies)
         self.stats.updates += 1
         pose = np.array([[est.x_m, est.y_m, est.theta_rad]])
-        expected = self.filter.expected_ranges(pose, mounts, bodies)[0]
+        map_ranges = self.caster.cast_poses(pose, mounts)[0]
+        expected = map_ranges
+        if bodies is not None and self.body_caster is not None:
+            expected = np.minimum(map_ranges, self.body_caster.cast_poses(pose, mounts, bodies)[0])
         if self.ambiguity is not None:
             # The history is matched against the map alone: beams another robot explains stay out of it.
-            keep = slice(None) if bodies is None else ~self._explained_by_bodies(pose, mounts, ranges, bodies)
-            self.ambiguity.record(now, mounts[keep], ranges[keep])
+            explained = (expected < map_ranges) & (np.abs(ranges - expected) <= self.config.fit_tol_m)
+            self.ambiguity.record(now, mounts[~explained], ranges[~explained])
         notices = self._assess(est, expected, ranges, self._jump_m(est, delta))
         self.last_estimate = est
         return self.pose_message(stamp_ns, est), [n for n in notices if n is not None]
@@ -290,15 +293,6 @@ class Localizer:
             return 0.0
         x, y, _ = compose((last.x_m, last.y_m, last.theta_rad), odom_delta)
         return math.hypot(est.x_m - x, est.y_m - y)
-
-    def _explained_by_bodies(
-        self, pose: np.ndarray, mounts: np.ndarray, ranges: np.ndarray, bodies: np.ndarray
-    ) -> np.ndarray:
-        """Beams (B,) whose reading, from `pose` (1, 3), is a known body's echo rather than the map's."""
-        body = self.body_caster.cast_poses(pose, mounts, bodies)[0]
-        return (body < self.filter.caster.cast_poses(pose, mounts)[0]) & (
-            np.abs(ranges - body) <= self.config.fit_tol_m
-        )
 
     def _assess(
         self, est: Estimate, expected: np.ndarray, ranges: np.ndarray, jump_m: float = 0.0

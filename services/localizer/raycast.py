@@ -249,6 +249,9 @@ def build_table(segments: np.ndarray, spec: TableSpec) -> np.ndarray:
     return table.reshape(spec.nx, spec.ny, spec.n_theta)
 
 
+DEFAULT_CACHE_DIR = "var/cache/localizer"  # range tables of the service and the evaluations
+
+
 def load_or_build_table(segments: np.ndarray, spec: TableSpec, cache_dir: str | Path | None) -> np.ndarray:
     """The table for (segments, spec): read from cache_dir if present, else built and written there."""
     if cache_dir is None:

@@ -64,9 +64,9 @@ def run(
     from schemas.robot_model import robot_model
     from services.detector.background import W4Params
     from services.detector.core import DetectorConfig, DetectorCore
-    from services.localizer.evaluate import DEFAULT_CACHE
     from services.localizer.localizer import Localizer
     from services.localizer.particle_filter import profile_config
+    from services.localizer.raycast import DEFAULT_CACHE_DIR
     from services.navigator.core import NavigatorConfig
     from services.navigator.evaluate import DT_S, LockstepRun
 
@@ -74,7 +74,9 @@ def run(
     run_ = LockstepRun(world, seed, replace(NavigatorConfig(), wander="explore"))
     sim, rid = run_.sim, run_.robot_id
     model = robot_model(sim.robot(rid).spec.model)
-    loc = Localizer(run_.prior_map, model, profile_config("default"), rid, seed=seed, cache_dir=DEFAULT_CACHE)
+    loc = Localizer(
+        run_.prior_map, model, profile_config("default"), rid, seed=seed, cache_dir=DEFAULT_CACHE_DIR
+    )
     cams = [c.id for c in sim.world.cameras]
     w4 = W4Params(train_s=train_s)
     detectors = {c: DetectorCore(DetectorConfig(cam_id=c, robot_ids=(rid,), w4=w4)) for c in cams}

@@ -37,6 +37,7 @@ import cv2
 import numpy as np
 
 from schemas.messages import EventKind, LookupRequest, PoseEstimate, Target, TargetSource
+from services.localizer.raycast import DEFAULT_CACHE_DIR
 from services.mapstore.core import CoreConfig, MapStore
 from services.mapstore.storage import SampleStore
 from services.navigator.planner import path_length_m, plan
@@ -49,7 +50,6 @@ TICK_S = 0.1  # one SIP period: sense, act
 PROBE_PERIOD_S = 2.0
 REFIT_PERIOD_S = 2.0
 COVERAGE_PERIOD_S = 15.0
-DEFAULT_TABLE_CACHE = "var/cache/localizer"  # where the localizer service and its evaluation keep them
 FLOOR_STEP_M = 0.1  # spacing of the ground points used to measure clicks and coverage
 
 
@@ -706,8 +706,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--no-report", action="store_true", help="write no PNG")
     p.add_argument(
         "--table-cache-dir",
-        default=DEFAULT_TABLE_CACHE,
-        help=f"the localizers' range tables, built once per map (default {DEFAULT_TABLE_CACHE}; '' = rebuild)",
+        default=DEFAULT_CACHE_DIR,
+        help=f"the localizers' range tables, built once per map (default {DEFAULT_CACHE_DIR}; '' = rebuild)",
     )
     p.add_argument(
         "--jobs",
