@@ -274,6 +274,22 @@ class LookupReply(Message):
         description="with known false: `point` is the table's extrapolation beyond its covered area, good enough "
         "to drive towards while the table fills; ask again as the robot gets closer",
     )
+    learnable: bool = Field(
+        default=False,
+        description="with known false: the table cannot answer yet but may once the camera has seen the robot "
+        "there (not learned yet, outside the covered area); false for bad queries",
+    )
+    seen: bool = Field(
+        default=False,
+        description="ground_to_pixel: the camera has seen the robot near this point, whether or not the table "
+        "answers it yet (its view reaches here)",
+    )
+    seen_near: tuple[tuple[float, float], ...] = Field(
+        default=(),
+        max_length=64,
+        description="pixel_to_ground, learnable: where the camera saw the robot (ground, metres) at the pixels "
+        "nearest the query, nearest first: where to go to teach the table this pixel",
+    )
 
 
 class Coverage(Message):
@@ -362,6 +378,7 @@ class EventKind(StrEnum):
     GOAL_REJECTED = "goal_rejected"
     GOAL_REACHED = "goal_reached"
     GOAL_ABORTED = "goal_aborted"
+    GOAL_HELD = "goal_held"  # the camera's table cannot answer the target yet: kept while the robot learns it
     CAMERA_FAULT = "camera_fault"
     CAMERA_OK = "camera_ok"
     ROBOT_FAULT = "robot_fault"

@@ -191,8 +191,8 @@ class MapStore:
     def pixel_to_ground(self, cam_id: str, u: float, v: float, method: str = "default") -> Answer:
         """Pixel of a camera → ground point; unknown for an unknown camera or outside coverage."""
         t = self.tables.get(cam_id)
-        if t is None:
-            return Answer(False, None, None, method, f"no table for camera {cam_id!r}")
+        if t is None:  # learnable: a camera that has not seen the robot yet has no table either
+            return Answer(False, None, None, method, f"no table for camera {cam_id!r}", learnable=True)
         return t.pixel_to_ground(u, v, method)
 
     def ground_to_pixel(self, cam_id: str, x: float, y: float, method: str = "default") -> Answer:
@@ -227,6 +227,12 @@ class MapStore:
             a = self.robot_to_pixel(req.cam_id, x, y, req.robot_heading_rad, req.robot_id, req.method)
         else:
             a = self.ground_to_pixel(req.cam_id, x, y, req.method)
+        table = self.tables.get(req.cam_id)
+        seen = req.direction == "ground_to_pixel" and table is not None and table.seen_near(x, y)
+        learnable = a.learnable and not a.known
+        seen_near = ()
+        if learnable and table is not None and req.direction == "pixel_to_ground":
+            seen_near = table.seen_near_pixel(x, y)
         return LookupReply(
             stamp_ns=req.stamp_ns,
             cam_id=req.cam_id,
@@ -238,6 +244,9 @@ class MapStore:
             method=a.method,
             reason=a.reason,
             provisional=a.provisional,
+            learnable=learnable,
+            seen=seen,
+            seen_near=seen_near,
         )
 
     def locate(self, x: float, y: float) -> list[Sighting]:

@@ -52,6 +52,9 @@ class TableConfig:
         0.08  # the gate works only while the table's held-out median error is below this
     )
     gate_window: int = 100  # … and stands aside while more than half of the last this many checks failed
+    seen_cell_m: float = 0.25  # where the camera saw the robot's centre, on a ground grid of this cell …
+    seen_radius_m: float = 0.75  # … is "seen" within this distance (the view reaches there)
+    seen_near_n: int = 8  # a learnable answer names where the robot was seen at this many nearest pixels
 
 
 class Answer(NamedTuple):
@@ -63,6 +66,7 @@ class Answer(NamedTuple):
     method: str
     reason: str = ""
     provisional: bool = False  # with known False: `point` is an extrapolation beyond the covered area
+    learnable: bool = False  # with known False: seeing the robot there may teach it (not a bad query)
 
 
 def _mix64(x: int) -> int:
@@ -93,6 +97,9 @@ class CameraTable:
         self._fit_at = 0
         self._gate_log: deque[bool] = deque(maxlen=cfg.gate_window)  # recent checks: True = rejected
         self._novel = 0  # samples since the last fit outside the fitted table's covered area
+        self._seen_cells: set[tuple[int, int]] = (
+            set()
+        )  # ground cells (seen_cell_m) the robot's centre was seen in
 
     # ------------------------------------------------------------------------------------ samples
     def _fp_index(self, fp: Footprint) -> int:
@@ -137,6 +144,8 @@ class CameraTable:
         gx, gy = ground if ground is not None else self.shift(u, v, pose[0], pose[1], pose[2], fp)
         self.buckets.add(u, v, gx, gy)
         self.samples += 1
+        c = self.cfg.seen_cell_m
+        self._seen_cells.add((math.floor(pose[0] / c), math.floor(pose[1] / c)))
         if self.fitted is not None and not self.fitted.answerable(u, v):
             self._novel += 1
         row = (u, v, pose[0], pose[1], pose[2], self._fp_index(fp))
@@ -265,6 +274,31 @@ class CameraTable:
         self.heldout = stats
         return turned > cfg.rebuild_angle_rad
 
+    def seen_near(self, x: float, y: float) -> bool:
+        """Whether the camera has seen a robot's centre within `seen_radius_m` of the ground point (x, y)."""
+        if not (math.isfinite(x) and math.isfinite(y)) or not self._seen_cells:
+            return False
+        c, r = self.cfg.seen_cell_m, self.cfg.seen_radius_m
+        n = int(math.ceil(r / c))
+        i0, j0 = math.floor(x / c), math.floor(y / c)
+        for i in range(i0 - n, i0 + n + 1):
+            for j in range(j0 - n, j0 + n + 1):
+                if (i, j) in self._seen_cells and math.hypot((i + 0.5) * c - x, (j + 0.5) * c - y) <= r:
+                    return True
+        return False
+
+    def seen_near_pixel(self, u: float, v: float) -> tuple[tuple[float, float], ...]:
+        """Where the robot's centre was (ground, metres) in the fitting set's samples nearest to pixel (u, v),
+        nearest first: the known floor closest, in this camera's image, to what the pixel sees."""
+        data, _ = self.reservoir()
+        if not len(data) or not (math.isfinite(u) and math.isfinite(v)):
+            return ()
+        d = np.hypot(data[:, 0] - u, data[:, 1] - v)
+        k = min(self.cfg.seen_near_n, len(d))
+        idx = np.argpartition(d, k - 1)[:k]
+        idx = idx[np.argsort(d[idx], kind="stable")]
+        return tuple((float(data[i, 2]), float(data[i, 3])) for i in idx)
+
     # ------------------------------------------------------------------------------------ lookups
     def _method(self, method: str) -> str:
         return self.default_method if method == "default" else method
@@ -277,22 +311,24 @@ class CameraTable:
         if not (0 <= u <= self.width - 1 and 0 <= v <= self.height - 1):
             return Answer(False, None, None, m, "pixel outside the image")
         if not self.direction.known:
-            return Answer(False, None, None, m, f"table not learned yet ({self.samples} samples)")
+            why = f"table not learned yet ({self.samples} samples)"
+            return Answer(False, None, None, m, why, learnable=True)
         if m == "fitted":
             if self.fitted is None:
-                return Answer(False, None, None, m, "no fitted table")
+                return Answer(False, None, None, m, "no fitted table", learnable=True)
             r = self.fitted.pixel_to_ground(u, v)
             if r is None:
                 e = self.fitted.extrapolate(u, v)
                 if e is None:
-                    return Answer(False, None, None, m, "outside the covered area")
+                    return Answer(False, None, None, m, "outside the covered area", learnable=True)
                 why = f"outside the covered area (provisional: extrapolated {e[3]:.0f} px beyond it)"
-                return Answer(False, (e[0], e[1]), e[2], m, why, provisional=True)
+                return Answer(False, (e[0], e[1]), e[2], m, why, provisional=True, learnable=True)
             return Answer(True, (r[0], r[1]), r[2], m)
         if m == "buckets":
             b = self.buckets.lookup(u, v)
             if b is None:
-                return Answer(False, None, None, m, f"no bucket within {self.cfg.bucket_radius_px:g} px")
+                why = f"no bucket within {self.cfg.bucket_radius_px:g} px"
+                return Answer(False, None, None, m, why, learnable=True)
             return Answer(True, (b[0], b[1]), self._bucket_sigma(u, v), m)
         return Answer(False, None, None, m, f"unknown method {method!r}")
 
