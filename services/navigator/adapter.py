@@ -171,7 +171,7 @@ class Navigator:
                     lambda t=what, r=reply, f=failure: self.core.on_lookup_reply(t, r, failure=f)
                 )
             elif reply is not None:
-                self.ctx.call_soon(lambda xy=what, r=reply: self.core.on_table_answer(xy, r.known))
+                self.ctx.call_soon(lambda xy=what, r=reply: self.core.on_table_answer(xy, r.known, r.seen))
 
     def _now_stamp(self) -> int:
         if self._last_wall_ns == 0:

@@ -76,6 +76,8 @@ class NavigatorConfig:
     refine_period_s: float = 2.0  # ask the active goal's pixel again this often
     accept_provisional: bool = True  # drive to the table's extrapolation while it does not cover the pixel
     provisional_settle_s: float = 8.0  # at a provisional goal, wait this long for a firm answer
+    hold_s: float = 90.0  # a target the table cannot answer yet is kept this long, asked again every
+    # refine_period_s, while the wander favours the floor its camera has seen the robot on (0: rejected at once)
     seed: int = 0
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     pursuit: PursuitConfig = field(default_factory=PursuitConfig)
@@ -106,6 +108,14 @@ class StepResult:
     state: NavigatorState
     events: list[NavEvent]
     lookups: list[tuple[Target, LookupRequest]] = field(default_factory=list)  # ask, then on_lookup_reply
+
+
+@dataclass
+class _HeldTarget:
+    target: Target
+    since_ns: int
+    asked_ns: int
+    reason: str
 
 
 @dataclass
@@ -156,6 +166,7 @@ class NavigatorCore:
         self._pose_ns: int | None = None
         self._sonar_ns: int | None = None
         self._goal: _ActiveGoal | None = None
+        self._held: _HeldTarget | None = None
         self._pending: dict[str, Target] = {}
         self._events: list[NavEvent] = []
         self._clutter: list[tuple[int, np.ndarray]] = []
@@ -247,6 +258,12 @@ class NavigatorCore:
         self._seen(msg.stamp_ns)
         if msg.cancel:
             self._pending.pop(msg.target_id, None)
+            held = self._held
+            if held is not None and (
+                held.target.target_id == msg.target_id
+                or (msg.track_id is not None and held.target.track_id == msg.track_id)
+            ):
+                self._drop_held(f"cancelled by {msg.source.value}")
             if self._goal is not None and (
                 self._goal.goal.target_id == msg.target_id or self._same_track(msg)
             ):
@@ -272,12 +289,20 @@ class NavigatorCore:
         if not usable:
             if update:
                 return  # a moving target's one bad lookup: keep going to its last known place
+            if reply is None and self._held is not None and self._held.target.target_id == target.target_id:
+                return  # one unanswered re-ask: keep holding
             why = failure or "no answer from the mapping store"
             if reply is not None and not reply.known:
                 why = reply.reason or f"camera {target.cam_id}'s table does not cover pixel {target.pixel}"
+                if reply.learnable:
+                    why = self._hold(target, why, reply.seen_near)
+                    if not why:
+                        return
+            self._forget_held(target)
             self._reject(target, why)
             return
         assert reply is not None and reply.point is not None
+        self._forget_held(target)
         provisional = not reply.known
         if update and provisional and self._goal is not None and not self._goal.goal.provisional:
             return  # keep the firm answer we have
@@ -342,9 +367,108 @@ class NavigatorCore:
             )
         )
 
-    def on_table_answer(self, xy: tuple[float, float], answered: bool) -> None:
-        """A ground→pixel lookup for an exploration probe point: did any camera's table answer it?"""
-        self.memory.record_table(xy, answered)
+    def on_table_answer(self, xy: tuple[float, float], answered: bool, seen: bool = False) -> None:
+        """A camera's ground→pixel answer for an exploration probe point: did its table answer it, and has the
+        camera seen the robot near it (`LookupReply.seen`)?"""
+        self.memory.record_table(xy, answered, seen)
+
+    # ------------------------------------------------------------------------------------------ held targets
+    def _hold(self, target: Target, why: str, seen_near: tuple[tuple[float, float], ...] = ()) -> str:
+        """Keep a target the table cannot answer yet (returns ""); when holding is off or its time is up, the
+        reason to reject it."""
+        hold_ns = int(self.config.hold_s * 1e9)
+        h = self._held
+        same_track = (
+            h is not None
+            and target.track_id is not None
+            and h.target.track_id == target.track_id
+            and h.target.cam_id == target.cam_id
+        )
+        if h is not None and (h.target.target_id == target.target_id or same_track):
+            h.target, h.reason = target, why  # a moving target keeps its time held
+            self._focus(seen_near)
+            return "" if self._now_ns - h.since_ns < hold_ns else self._hold_over(why)
+        if hold_ns <= 0:
+            return why
+        if h is not None:
+            self._drop_held(f"superseded by target {target.target_id}")
+        if self._goal is not None and not self._same_track(target):
+            self._abort(f"superseded by target {target.target_id}")
+        self._held = _HeldTarget(target, self._now_ns, self._now_ns, why)
+        self._focus(seen_near)
+        text = (
+            f"camera {target.cam_id} cannot answer pixel {target.pixel} yet ({why}): kept up to "
+            f"{self.config.hold_s:.0f} s while the robot explores where that camera has seen it"
+        )
+        self._events.append(
+            NavEvent(
+                EventKind.GOAL_HELD,
+                text,
+                cam_id=target.cam_id,
+                target_id=target.target_id,
+                track_id=target.track_id,
+                pixel=target.pixel,
+            )  # fmt: skip
+        )
+        return ""
+
+    def _focus(self, seen_near: tuple[tuple[float, float], ...]) -> None:
+        """Where the held target's camera saw the robot nearest the target's pixel: the sweep goes there."""
+        focus = np.asarray(seen_near, dtype=float).reshape(-1, 2)
+        if len(focus) != len(self.memory.focus) or not np.allclose(focus, self.memory.focus):
+            self.memory.focus = focus
+            self._wander_path = None  # choose again now
+
+    def _hold_over(self, why: str) -> str:
+        return f"{why}; still so after {self.config.hold_s:.0f} s of learning"
+
+    def _forget_held(self, target: Target) -> None:
+        """The held target was answered (or refused for good): no longer held."""
+        if self._held is not None and self._held.target.target_id == target.target_id:
+            self._held = None
+            self._focus(())
+
+    def _drop_held(self, why: str) -> None:
+        h = self._held
+        if h is None:
+            return
+        self._held = None
+        self._focus(())
+        self._pending.pop(h.target.target_id, None)
+        t = h.target
+        self._events.append(
+            NavEvent(
+                EventKind.GOAL_ABORTED,
+                why,
+                severity="warning",
+                cam_id=t.cam_id,
+                target_id=t.target_id,
+                track_id=t.track_id,
+                pixel=t.pixel,
+            )  # fmt: skip
+        )
+
+    def _held_lookups(self, now: int) -> list[tuple[Target, LookupRequest]]:
+        """Ask the held target's pixel again every `refine_period_s`; reject it when its time is up."""
+        h = self._held
+        if h is None or h.target.target_id in self._pending:
+            return []
+        if now - h.since_ns >= self.config.hold_s * 1e9:
+            self._held = None
+            self._focus(())
+            self._reject(h.target, self._hold_over(h.reason))
+            return []
+        if now - h.asked_ns < self.config.refine_period_s * 1e9:
+            return []
+        h.asked_ns = now
+        self._pending[h.target.target_id] = h.target
+        t = h.target
+        return [(t, LookupRequest(stamp_ns=now, cam_id=t.cam_id, direction="pixel_to_ground", point=t.pixel))]
+
+    @property
+    def held(self) -> Target | None:
+        """The target kept while its camera's table learns (None when none is)."""
+        return None if self._held is None else self._held.target
 
     def table_probes(self, max_n: int) -> list[tuple[float, float]]:
         """Ground points worth asking the cameras' tables about: visited a few seconds ago and not asked yet,
@@ -456,8 +580,9 @@ class NavigatorCore:
             localized=self.localized,
             explored_frac=self.explored_frac(),
         )
+        lookups = self._refine_lookups(now) + self._held_lookups(now)
         events, self._events = self._events, []
-        return StepResult(command=command, state=state, events=events, lookups=self._refine_lookups(now))
+        return StepResult(command=command, state=state, events=events, lookups=lookups)
 
     def _refine_lookups(self, now: int) -> list[tuple[Target, LookupRequest]]:
         """Ask the active goal's pixel again every `refine_period_s` (twice as often while settling)."""

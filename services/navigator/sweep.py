@@ -169,6 +169,12 @@ class SweepExplorer:
         cost += cfg.lane_turn_cost_m * (turn + turn2) / math.pi
         rc = self._sample_cell[entry]
         cost += cfg.lane_hidden_cost_m * hidden[rc[:, 0], rc[:, 1]]
+        focus = self.memory.focus
+        if len(focus):
+            # Nearest approach of each run to where a held target's camera saw the robot.
+            d = np.min(np.hypot(*(self.samples[:, None, :] - focus[None, :, :]).transpose(2, 0, 1)), axis=1)
+            near = np.array([d[a : b + 1].min() for a, b in runs] * 2)
+            cost -= cfg.lane_focus_bonus_m * np.exp(-((near / cfg.lane_focus_radius_m) ** 2))
         # A run with floor still to sweep on both sides would leave a strip behind: sweep from the edges in.
         left = np.zeros(len(self.samples) + 1, bool)
         left[:-1] = todo

@@ -61,6 +61,8 @@ class WanderConfig:
     lane_turn_cost_m: float = 1.4  # travel-cost equivalent of turning round (π rad), to and onto a lane
     lane_hidden_cost_m: float = 3.0  # extra cost of a lane amid floor no camera's table answers
     lane_hidden_skip: float = 0.6  # lane points where this share of the asked floor around is unanswered
+    lane_focus_bonus_m: float = 20.0  # less cost for a lane run passing where a held target's camera saw
+    lane_focus_radius_m: float = 1.0  # the robot (times exp(-(distance / this)²)): learn that view first
     lane_inner_cost_m: float = 2.0  # extra cost of a lane with floor to sweep on both sides of it
     lane_alone_bonus_m: float = 1.0  # less cost for a lane with swept floor or walls on both sides
     lane_short_cost_m: float = 1.5  # extra cost of a run of a single sample (a lane's end left over) ...
@@ -107,6 +109,10 @@ class ExplorationMemory:
         self.cols = int(math.ceil(cols * grid.resolution_m / self.cell_m))
         self.visits = np.zeros((self.rows, self.cols), np.int32)
         self.table_known = np.zeros((self.rows, self.cols), np.int8)  # -1 lacked, 0 not asked, 1 answered
+        self.in_view = np.zeros((self.rows, self.cols), bool)  # a camera saw the robot near: never hidden
+        self.focus = np.zeros(
+            (0, 2)
+        )  # where a held target's camera saw the robot: the sweep goes there first
         self._visited_ns = np.full((self.rows, self.cols), -1, np.int64)  # first seen visited by probe_points
         self._asked_ns = np.full((self.rows, self.cols), -1, np.int64)  # last asked by probe_points
         jj, ii = np.meshgrid(np.arange(self.cols), np.arange(self.rows))
@@ -162,9 +168,11 @@ class ExplorationMemory:
         else:
             block[near & (block == 0)] = 1
 
-    def record_table(self, xy: tuple[float, float], answered: bool) -> None:
-        """A camera's table answered (or lacked) the ground point `xy`."""
+    def record_table(self, xy: tuple[float, float], answered: bool, seen: bool = False) -> None:
+        """A camera's table answered (or lacked) the ground point `xy`; `seen`: the camera has seen the robot
+        near it (its view reaches there, answered or not)."""
         r, c = self.cell_of(xy)
+        self.in_view[r, c] |= seen
         if answered:
             self.table_known[r, c] = 1
         elif self.table_known[r, c] == 0:
@@ -193,7 +201,9 @@ class ExplorationMemory:
             return np.zeros(self.visits.shape)
         k = _disk(self.config.hidden_radius_m / self.cell_m).astype(np.float64)
         asked = ndimage.convolve((self.table_known != 0).astype(np.float64), k, mode="constant")
-        lacking = ndimage.convolve((self.table_known == -1).astype(np.float64), k, mode="constant")
+        # Floor a camera has seen the robot on is in view even while its table cannot answer it yet.
+        lacking = (self.table_known == -1) & ~self.in_view
+        lacking = ndimage.convolve(lacking.astype(np.float64), k, mode="constant")
         with np.errstate(invalid="ignore", divide="ignore"):
             return np.where(asked > 0, lacking / np.maximum(asked, 1e-9), 0.0)
 

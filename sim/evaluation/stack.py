@@ -161,7 +161,8 @@ class RobotStack:
         for xy in self.navigator.table_probes(n):
             for cam in cams:
                 req = LookupRequest(stamp_ns=stamp_ns(t_s), cam_id=cam, direction="ground_to_pixel", point=xy)
-                self.navigator.on_table_answer(xy, store.lookup(req).known)
+                reply = store.lookup(req)
+                self.navigator.on_table_answer(xy, reply.known, reply.seen)
 
 
 def shared_casters(

@@ -190,7 +190,7 @@ function renderPanels(state) {
   if (currentTarget) {
     const ev = state.events.find((e) => e.target_id === currentTarget.target_id);
     if (ev) {
-      const cls = { goal_accepted: "accepted", goal_rejected: "rejected", goal_reached: "reached", goal_aborted: "rejected" }[ev.kind];
+      const cls = { goal_accepted: "accepted", goal_rejected: "rejected", goal_reached: "reached", goal_aborted: "rejected", goal_held: "held" }[ev.kind];
       const nav = ev.robot_id && state.nav[ev.robot_id];
       const progress = ev.kind === "goal_accepted" && nav && nav.remaining_m != null ? ` — ${nav.remaining_m.toFixed(1)} m to go` : "";
       setStatus(`Target ${currentTarget.target_id}: ${ev.kind.replace("goal_", "")} — ${ev.text}${progress}`, cls);
