@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
+import select
 import signal
 import threading
 import time
@@ -23,6 +25,38 @@ from sim.truth import FrameLog, ServedFrame, TruthServer
 from sim.world import World, load_world
 
 log = logging.getLogger("sim")
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class StopSignals:
+    """SIGINT/SIGTERM as a pipe the main thread waits on (`wait`), installed in the main thread.
+
+    Not an Event set by a Python handler: Python runs handlers only between the main thread's bytecodes, so a
+    signal that lands just before it blocks in `Event.wait()` (a semaphore wait) is not acted on until the
+    next signal, and the process ignores SIGTERM. Python's C-level handler instead writes to the wakeup fd at
+    once, on whichever thread the signal lands, and a byte already in the pipe makes `select` return.
+    """
+
+    def __init__(self) -> None:
+        self._read_fd, self._write_fd = os.pipe()
+        os.set_blocking(self._write_fd, False)
+        self._old_wakeup_fd = signal.set_wakeup_fd(self._write_fd, warn_on_full_buffer=False)
+        # The wakeup fd is written only for signals with a Python handler; this one does nothing else (a
+        # handler that takes a lock could deadlock against the main thread it interrupts).
+        self._old_handlers = {sig: signal.signal(sig, lambda *_: None) for sig in STOP_SIGNALS}
+
+    def wait(self, timeout_s: float | None = None) -> bool:
+        """Block until SIGINT/SIGTERM (also one that came before this call) or `timeout_s`; whether one came."""
+        readable, _, _ = select.select([self._read_fd], [], [], timeout_s)
+        return bool(readable)
+
+    def close(self) -> None:
+        """Give back the previous handlers and wakeup fd."""
+        for sig, handler in self._old_handlers.items():
+            signal.signal(sig, handler)
+        signal.set_wakeup_fd(self._old_wakeup_fd)
+        os.close(self._read_fd)
+        os.close(self._write_fd)
 
 
 class SimRunner:
@@ -206,24 +240,27 @@ def main(argv: list[str] | None = None) -> int:
     except (FileNotFoundError, ValueError) as exc:
         log.error("%s", exc)
         return 2
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    runner = SimRunner(
-        world, seed=args.seed, rate=args.rate, host=args.host, port_base=args.port_base,
-        http_port=args.http_port, connect=args.connect, cameras=not args.no_cameras,
-    )  # fmt: skip
+    stop = StopSignals()  # before anything slow: a signal during start is kept and ends the run after it
     try:
-        runner.start()
-    except Exception as exc:  # a busy port, an unreachable router: say which and exit
-        log.error("simulator did not start: %s", exc)
-        return 1
-    for rid, port in runner.ports.items():
-        print(f"robot {rid}: ARCOS tcp/{args.host}:{port}", flush=True)
-    for cam, url in runner.camera_urls().items():
-        print(f"camera {cam}: {url}", flush=True)
-    try:
-        stop.wait(args.duration)
+        runner = SimRunner(
+            world, seed=args.seed, rate=args.rate, host=args.host, port_base=args.port_base,
+            http_port=args.http_port, connect=args.connect, cameras=not args.no_cameras,
+        )  # fmt: skip
+        try:
+            runner.start()
+        except Exception as exc:  # a busy port, an unreachable router: say which and exit
+            log.error("simulator did not start: %s", exc)
+            return 1
+        for rid, port in runner.ports.items():
+            print(f"robot {rid}: ARCOS tcp/{args.host}:{port}", flush=True)
+        for cam, url in runner.camera_urls().items():
+            print(f"camera {cam}: {url}", flush=True)
+        try:
+            stop.wait(args.duration)
+        finally:
+            t0 = time.monotonic()
+            runner.stop()
+            log.info("stopped in %.2f s", time.monotonic() - t0)
     finally:
-        runner.stop()
+        stop.close()
     return 0
