@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
+import socket
 import sys
 import threading
 import time
@@ -21,6 +23,25 @@ SHARED_DATA = REPO.parent / "shared" / "data"
 def free_port_number() -> int:
     """A TCP port on 127.0.0.1 that was free a moment ago."""
     return free_tcp_port()
+
+
+def free_port_base(count: int, attempts: int = 50) -> int:
+    """The first of `count` consecutive TCP ports on 127.0.0.1 that were free a moment ago (all bound together
+    to check), for a `--port-base` whose robots take base, base + 1, ..."""
+    for _ in range(attempts):
+        with contextlib.ExitStack() as held:
+            first = held.enter_context(socket.socket(socket.AF_INET, socket.SOCK_STREAM))
+            first.bind(("127.0.0.1", 0))
+            base = first.getsockname()[1]
+            try:
+                for port in range(base + 1, base + count):
+                    held.enter_context(socket.socket(socket.AF_INET, socket.SOCK_STREAM)).bind(
+                        ("127.0.0.1", port)
+                    )
+            except OSError:  # taken, or past 65535
+                continue
+        return base
+    raise RuntimeError(f"no {count} consecutive free ports on 127.0.0.1 in {attempts} tries")
 
 
 def wait_for(

@@ -13,11 +13,11 @@ from schemas.messages import TruthPeople, TruthRobot
 from sim import bench, cli
 from sim.world import load_world
 from tests.sim.arcos_client import cmd_int, connect_and_open, decode_sip
-from tests.support import free_port_number
+from tests.support import free_port_base
 
 
 def test_sim_command_serves_each_robot_of_the_world_and_exits_after_duration(capsys):
-    base = free_port_number()
+    base = free_port_base(len(load_world("office").robots))
     assert cli.main(["--world", "office", "--port-base", str(base), "--no-cameras", "--duration", "1.0"]) == 0
     out = capsys.readouterr().out
     assert f"robot r1: ARCOS tcp/127.0.0.1:{base}" in out
