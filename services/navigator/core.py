@@ -408,7 +408,7 @@ class NavigatorCore:
                 target_id=target.target_id,
                 track_id=target.track_id,
                 pixel=target.pixel,
-            )  # fmt: skip
+            )
         )
         return ""
 
@@ -422,18 +422,20 @@ class NavigatorCore:
     def _hold_over(self, why: str) -> str:
         return f"{why}; still so after {self.config.hold_s:.0f} s of learning"
 
+    def _release_held(self) -> _HeldTarget | None:
+        h, self._held = self._held, None
+        self._focus(())
+        return h
+
     def _forget_held(self, target: Target) -> None:
         """The held target was answered (or refused for good): no longer held."""
         if self._held is not None and self._held.target.target_id == target.target_id:
-            self._held = None
-            self._focus(())
+            self._release_held()
 
     def _drop_held(self, why: str) -> None:
-        h = self._held
+        h = self._release_held()
         if h is None:
             return
-        self._held = None
-        self._focus(())
         self._pending.pop(h.target.target_id, None)
         t = h.target
         self._events.append(
@@ -445,7 +447,7 @@ class NavigatorCore:
                 target_id=t.target_id,
                 track_id=t.track_id,
                 pixel=t.pixel,
-            )  # fmt: skip
+            )
         )
 
     def _held_lookups(self, now: int) -> list[tuple[Target, LookupRequest]]:
@@ -454,8 +456,7 @@ class NavigatorCore:
         if h is None or h.target.target_id in self._pending:
             return []
         if now - h.since_ns >= self.config.hold_s * 1e9:
-            self._held = None
-            self._focus(())
+            self._release_held()
             self._reject(h.target, self._hold_over(h.reason))
             return []
         if now - h.asked_ns < self.config.refine_period_s * 1e9:
