@@ -124,7 +124,7 @@ def _send_target(m: Slice, target_id: str, pixel: tuple[float, float]) -> None:
 
 def _verdict(m: Slice, target_id: str) -> list[str] | None:
     for _t, words in m.lines.of("event"):
-        if words[3] == target_id and words[2] in ("goal_accepted", "goal_rejected"):
+        if words[3] == target_id and words[2] in ("goal_accepted", "goal_rejected", "goal_held"):
             return words
     return None
 
