@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import os
+import platform
 import socket
 import sys
 import threading
@@ -96,3 +98,15 @@ class Inbox:
     def __len__(self) -> int:
         with self.lock:
             return len(self.items)
+
+
+SYS_TGKILL = {"x86_64": 234, "aarch64": 131}.get(platform.machine())  # Linux syscall numbers
+
+
+def signal_other_thread(pid: int, sig: int) -> None:
+    """Deliver `sig` to one of process `pid`'s threads other than its main thread (tgkill): what a signal that
+    lands while the main thread is busy looks like."""
+    assert SYS_TGKILL is not None, f"tgkill syscall number unknown on {platform.machine()}"
+    worker = max(int(tid) for tid in os.listdir(f"/proc/{pid}/task") if int(tid) != pid)
+    libc = ctypes.CDLL(None, use_errno=True)
+    assert libc.syscall(SYS_TGKILL, pid, worker, sig) == 0, os.strerror(ctypes.get_errno())

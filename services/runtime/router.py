@@ -4,15 +4,14 @@ from __future__ import annotations
 
 import json
 import logging
-import signal
 import sys
-import threading
 from pathlib import Path
 
 import zenoh
 
 from services.runtime.config import DEPLOY_DIR
 from services.runtime.security import InsecureError, check_router_config, insecure_from_env
+from services.runtime.signals import StopSignals
 
 DEFAULT_ROUTER_CONFIG = DEPLOY_DIR / "zenoh" / "router.json5"
 log = logging.getLogger("intercept.router")
@@ -38,13 +37,14 @@ def run_router(config_path: Path | None = None, listen: list[str] | None = None)
         log.error("%s", exc)
         print(f"intercept router: {exc}", file=sys.stderr, flush=True)
         return 2
-    session = zenoh.open(cfg)
-    endpoints = json.loads(cfg.get_json("listen/endpoints") or "[]")
-    log.info("zenoh router %s listening on %s", session.zid(), ", ".join(endpoints))
-    print(f"router listening on {', '.join(endpoints)}", flush=True)
-    done = threading.Event()
-    signal.signal(signal.SIGINT, lambda *_: done.set())
-    signal.signal(signal.SIGTERM, lambda *_: done.set())
-    done.wait()
-    session.close()
+    stop = StopSignals()  # before opening: a signal while the router starts ends it once started
+    try:
+        session = zenoh.open(cfg)
+        endpoints = json.loads(cfg.get_json("listen/endpoints") or "[]")
+        log.info("zenoh router %s listening on %s", session.zid(), ", ".join(endpoints))
+        print(f"router listening on {', '.join(endpoints)}", flush=True)
+        stop.wait()
+        session.close()
+    finally:
+        stop.close()
     return 0

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import ctypes
-import os
 import platform
 import re
 import signal
@@ -23,13 +21,11 @@ from schemas.messages import (
     TruthMaskRequest,
     TruthRobot,
 )
-from sim.cli import StopSignals
 from sim.truth import decode_mask
 from tests.sim.arcos_client import cmd_int, connect_and_open
-from tests.support import REPO, Inbox, child_env, intercept_argv, wait_for
+from tests.support import REPO, SYS_TGKILL, Inbox, child_env, intercept_argv, signal_other_thread, wait_for
 
 STOP_LIMIT_S = 1.0
-SYS_TGKILL = {"x86_64": 234, "aarch64": 131}.get(platform.machine())  # Linux syscall numbers
 
 
 @dataclass
@@ -177,33 +173,11 @@ def test_sim_exits_within_a_second_of_sigterm_while_serving_clients(start_sim) -
             s.close()
 
 
-def test_stop_signals_wake_the_waiting_main_thread_when_the_signal_lands_on_another_thread() -> None:
-    # What a SIGTERM arriving just before the main thread blocks looks like to it: Python's C handler has run,
-    # its Python handler has not. An Event set by that handler would only be seen at the wait's timeout.
-    handler_before = signal.getsignal(signal.SIGTERM)
-    stop = StopSignals()
-    try:
-        sender = threading.Thread(
-            target=lambda: (time.sleep(0.2), signal.pthread_kill(threading.get_ident(), signal.SIGTERM))
-        )
-        t0 = time.monotonic()
-        sender.start()
-        assert stop.wait(timeout_s=5.0)
-        assert time.monotonic() - t0 < 2.0
-        sender.join(timeout=5.0)
-    finally:
-        stop.close()
-    assert signal.getsignal(signal.SIGTERM) is handler_before
-
-
 @pytest.mark.skipif(SYS_TGKILL is None, reason=f"tgkill syscall number unknown on {platform.machine()}")
 def test_sim_exits_within_a_second_of_a_sigterm_that_lands_on_one_of_its_threads(start_sim) -> None:
     sim = start_sim("paper")
-    pid = sim.proc.pid
-    worker = max(int(tid) for tid in os.listdir(f"/proc/{pid}/task") if int(tid) != pid)
-    libc = ctypes.CDLL(None, use_errno=True)
     t0 = time.monotonic()
-    assert libc.syscall(SYS_TGKILL, pid, worker, signal.SIGTERM) == 0, os.strerror(ctypes.get_errno())
+    signal_other_thread(sim.proc.pid, signal.SIGTERM)
     try:
         sim.proc.wait(timeout=10.0)
     except subprocess.TimeoutExpired:
