@@ -135,6 +135,10 @@ class SonarPicture:
         horizon = int(self.config.max_age_s * 1e9)
         return {i: r for i, (r, t, _) in self._ranges.items() if stamp_ns - t <= horizon}
 
+    def open_headings(self, stamp_ns: int) -> list[tuple[float, float]]:
+        """(heading, range) of every fresh sonar reading, robot frame (radians, metres): where it is open."""
+        return [(self._units[i].heading_rad, r) for i, r in self.fresh(stamp_ns).items()]
+
     def points(self, stamp_ns: int, rear: bool = False) -> np.ndarray:
         """(N, 2) obstacle points in the robot frame (x forward, y left), metres, of the front sonars (or the
         rear ring's with `rear`); max-range readings omitted."""

@@ -748,7 +748,10 @@ class NavigatorCore:
         gap = self._gap(now)
         if self.config.wander == "random" or not self.localized:
             grid = self.grid if self.localized else None
-            v, w = self.random_walk.command(self.pose, gap, grid)
+            # Not localized while exploring: turn towards open floor (along a corridor, where its ends and
+            # doors tell the localizer where it is) rather than by a random angle.
+            heads = self.sonar.open_headings(now) if self.config.wander != "random" else None
+            v, w = self.random_walk.command(self.pose, gap, grid, heads)
             return v, w, []
         x, y, _ = self.pose
         cell = self._wander_cell

@@ -313,6 +313,10 @@ class RandomWalkConfig:
     lookahead_m: float = 0.45  # with a map: turn away when the point this far ahead is not traversable
     min_turn_rad: float = math.radians(60)
     max_turn_rad: float = math.radians(180)
+    open_min_m: float = 1.5  # with sonar headings given: turn only towards a reading at least this long ...
+    open_weight_power: float = (
+        2.0  # ... picked with a chance growing as range ** this (corridors: along them)
+    )
 
 
 class RandomWalk:
@@ -326,9 +330,14 @@ class RandomWalk:
         self._turn_to: float | None = None
 
     def command(
-        self, pose: tuple[float, float, float], gap_m: float, grid: OccupancyGrid | None
+        self,
+        pose: tuple[float, float, float],
+        gap_m: float,
+        grid: OccupancyGrid | None,
+        open_headings: list[tuple[float, float]] | None = None,
     ) -> tuple[float, float]:
-        """(v, ω) for this step."""
+        """(v, ω) for this step. With `open_headings` ((heading robot frame, sonar range) pairs) a turn goes
+        towards an open direction, the longer the likelier, instead of by a random angle."""
         theta = pose[2]
         if self._turn_to is not None:
             err = wrap_angle(self._turn_to - theta)
@@ -347,10 +356,19 @@ class RandomWalk:
             )
             ahead_ok = bool(grid.is_traversable(probe)[0])
         if gap_m < self.config.clear_gap_m or not ahead_ok:
-            turn = self.rng.uniform(self.config.min_turn_rad, self.config.max_turn_rad)
-            self._turn_to = theta + float(self.rng.choice([-1.0, 1.0])) * turn
+            self._turn_to = theta + self._turn(open_headings)
             return 0.0, 0.0
         return self.v_mps, 0.0
+
+    def _turn(self, open_headings: list[tuple[float, float]] | None) -> float:
+        """The turn (radians) away from what is ahead: a random angle, or towards an open sonar heading."""
+        cfg = self.config
+        far = [(h, r) for h, r in open_headings or () if r >= cfg.open_min_m]
+        if not far:
+            return float(self.rng.choice([-1.0, 1.0])) * self.rng.uniform(cfg.min_turn_rad, cfg.max_turn_rad)
+        weights = np.array([r for _, r in far]) ** cfg.open_weight_power
+        heading = far[int(self.rng.choice(len(far), p=weights / weights.sum()))][0]
+        return wrap_angle(heading)
 
 
 def _disk(radius_cells: float) -> np.ndarray:

@@ -3,8 +3,11 @@ than a random walk on the kinematic robot."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from schemas.prior_map import PriorMap
 from schemas.robot_model import robot_model
 from services.navigator.core import NavigatorConfig, NavigatorCore
 from services.navigator.grid import rasterize
@@ -131,3 +134,26 @@ def test_no_floor_counts_as_hidden_while_no_table_has_answered_anything() -> Non
     assert not memory.hidden_share().any()
     memory.record_table((1.0, 4.5), answered=True)
     assert memory.hidden_share().max() > 0.5
+
+
+CORRIDOR = PriorMap(name="corridor", outline=((0.0, 0.0), (14.0, 0.0), (14.0, 2.0), (0.0, 2.0)))
+
+
+def _corridor_span_m(open_turns: bool, seed: int) -> float:
+    """How much of a 14 x 2 m corridor an unlocalized robot's walk spans in 90 s."""
+    core = NavigatorCore(CORRIDOR, ROBOT, NavigatorConfig(wander="explore", seed=seed))
+    if not open_turns:
+        core.sonar.open_headings = lambda _now: []  # the random-angle turn of the plain walk
+    body = KinematicRobot(ROBOT, CORRIDOR, (7.0, 1.0, math.pi / 2))
+    xs: list[float] = []
+    run(core, body, 90.0, converged=False, until=lambda _res: xs.append(body.x))
+    assert body.stalls == 0
+    return max(xs) - min(xs)
+
+
+def test_an_unlocalized_robot_turns_along_a_corridor_towards_its_ends() -> None:
+    seeds = range(4)
+    along = [_corridor_span_m(True, s) for s in seeds]
+    plain = [_corridor_span_m(False, s) for s in seeds]
+    assert min(along) > 8.0, along  # reaches both ends' features, or nearly
+    assert np.median(along) > np.median(plain) + 3.0, (along, plain)
