@@ -45,10 +45,24 @@ class FitConfig:
     density_min: int = 3  # inlier samples within density_radius_px for a pixel to be answerable
     sigma_cell_px: int = 32
     min_samples: int = 30
-    min_spread_m: float = 0.3  # the samples' ground points must span this much across (1-sigma, minor axis)
+    min_spread_m: float = 0.3  # the floor the samples cover must span this much across (1-sigma, minor axis,
+    spread_cell_m: float = 0.25  # over the centres of the ground cells of this size holding at least
+    spread_cell_min: int = 2  # this many samples: where the robot was seen, not how often)
     extrapolate_max_px: float = 320.0  # provisional answers no farther than this from the covered region
     extrapolate_sigma_frac: float = 0.15  # their 1-sigma grows by this fraction of that distance (metres)
     extrapolate_w_frac: float = 0.5  # and their homography scale w stays above this share of the samples'
+
+
+def ground_spread_m(ground: np.ndarray, cell_m: float, min_count: int) -> float:
+    """How far across (metres, 1-sigma of the minor axis) the floor under N ground points spans, counted over
+    the centres of the `cell_m` cells holding at least `min_count` of them: 500 sightings along a corridor's
+    middle and 60 on each side of it span what the three strips span, not what the crowded middle makes of
+    the mean; a lone wrong blob far off counts for nothing."""
+    cells, counts = np.unique(np.floor(ground / cell_m).astype(np.int64), axis=0, return_counts=True)
+    centres = (cells[counts >= min_count] + 0.5) * cell_m
+    if len(centres) < 3:
+        return 0.0
+    return float(np.sqrt(max(np.linalg.eigvalsh(np.cov(centres.T))[0], 0.0)))
 
 
 def _apply_h(h: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -301,7 +315,7 @@ def fit_model(
     """
     if len(uv) < max(cfg.min_samples, 8):
         raise ValueError(f"{len(uv)} samples; the fitted table needs at least {cfg.min_samples}")
-    spread_m = float(np.sqrt(max(np.linalg.eigvalsh(np.cov(ground.T))[0], 0.0)))
+    spread_m = ground_spread_m(ground, cfg.spread_cell_m, cfg.spread_cell_min)
     if spread_m < cfg.min_spread_m:
         # A robot that drove one straight line: the homography is free across it, answers would be guesses.
         raise ValueError(f"samples span only {spread_m:.2f} m across (a line); need {cfg.min_spread_m:g} m")

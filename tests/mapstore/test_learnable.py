@@ -45,3 +45,31 @@ def test_a_learned_table_is_not_learnable_where_it_answers(tmp_path) -> None:
     uv, _ = synthetic.floor_pixels(cam, 40, (3.0, 5.0, 2.0, 4.0))
     reply = _ask(ms, "pixel_to_ground", (float(uv[0, 0]), float(uv[0, 1])))
     assert reply.known and not reply.learnable and reply.seen_near == ()
+
+
+def test_a_crowded_line_and_two_sparse_strips_beside_it_give_a_fitted_table(tmp_path) -> None:
+    # The office corridor: many sightings along its middle before any robot drove across it.
+    from services.mapstore.core import CoreConfig, MapStore
+    from services.mapstore.storage import SampleStore
+
+    cam = synthetic.demo_camera()
+    middle, _ = synthetic.feed(cam, n=1500, seed=3, bounds=STRIP)
+    sides = [
+        synthetic.feed(cam, n=150, seed=4 + k, bounds=b, t0_ns=(200 + 40 * k) * 10**9)[0]
+        for k, b in enumerate([(0.5, 7.5, 2.3, 2.4), (0.5, 7.5, 3.6, 3.7)])
+    ]
+    ms = MapStore(SampleStore(tmp_path / "s.db"), CoreConfig())
+    for msgs in (middle, *sides):
+        for k in range(0, len(msgs), 50):
+            ms.ingest(msgs[k : k + 50])
+    ms.flush()
+    ms.refit_all()
+    table = ms.tables["cam0"]
+    ground = table.reservoir()[0][:, 2:4]
+    sample_sigma = float(np.sqrt(np.linalg.eigvalsh(np.cov(ground.T))[0]))
+    assert sample_sigma < 0.3  # what the samples' own spread says: "a line"
+    assert table.direction.known and table.fitted is not None, table.heldout
+    uv, truth = synthetic.floor_pixels(cam, 16, (2.0, 6.0, 2.5, 3.5))
+    est, _ = table.pixel_to_ground_many(uv, "fitted")
+    err = np.hypot(*(est - truth).T)
+    assert np.nanmedian(err) < 0.1
