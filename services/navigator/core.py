@@ -400,16 +400,7 @@ class NavigatorCore:
             f"camera {target.cam_id} cannot answer pixel {target.pixel} yet ({why}): kept up to "
             f"{self.config.hold_s:.0f} s while the robot explores where that camera has seen it"
         )
-        self._events.append(
-            NavEvent(
-                EventKind.GOAL_HELD,
-                text,
-                cam_id=target.cam_id,
-                target_id=target.target_id,
-                track_id=target.track_id,
-                pixel=target.pixel,
-            )
-        )
+        self._target_event(EventKind.GOAL_HELD, target, text, severity="info")
         return ""
 
     def _focus(self, seen_near: tuple[tuple[float, float], ...]) -> None:
@@ -437,18 +428,7 @@ class NavigatorCore:
         if h is None:
             return
         self._pending.pop(h.target.target_id, None)
-        t = h.target
-        self._events.append(
-            NavEvent(
-                EventKind.GOAL_ABORTED,
-                why,
-                severity="warning",
-                cam_id=t.cam_id,
-                target_id=t.target_id,
-                track_id=t.track_id,
-                pixel=t.pixel,
-            )
-        )
+        self._target_event(EventKind.GOAL_ABORTED, h.target, why)
 
     def _held_lookups(self, now: int) -> list[tuple[Target, LookupRequest]]:
         """Ask the held target's pixel again every `refine_period_s`; reject it when its time is up."""
@@ -924,11 +904,21 @@ class NavigatorCore:
         )
 
     def _reject(self, target: Target, why: str, ground: tuple[float, float] | None = None) -> None:
+        self._target_event(EventKind.GOAL_REJECTED, target, why, ground=ground)
+
+    def _target_event(
+        self,
+        kind: EventKind,
+        target: Target,
+        why: str,
+        severity: Literal["info", "warning", "alarm"] = "warning",
+        ground: tuple[float, float] | None = None,
+    ) -> None:
         self._events.append(
             NavEvent(
-                EventKind.GOAL_REJECTED,
+                kind,
                 why,
-                severity="warning",
+                severity=severity,
                 cam_id=target.cam_id,
                 target_id=target.target_id,
                 track_id=target.track_id,
