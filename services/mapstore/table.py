@@ -97,9 +97,8 @@ class CameraTable:
         self._fit_at = 0
         self._gate_log: deque[bool] = deque(maxlen=cfg.gate_window)  # recent checks: True = rejected
         self._novel = 0  # samples since the last fit outside the fitted table's covered area
-        self._seen_cells: set[tuple[int, int]] = (
-            set()
-        )  # ground cells (seen_cell_m) the robot's centre was seen in
+        # Ground cells (seen_cell_m) the robot's centre was seen in.
+        self._seen_cells: set[tuple[int, int]] = set()
 
     # ------------------------------------------------------------------------------------ samples
     def _fp_index(self, fp: Footprint) -> int:

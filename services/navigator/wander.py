@@ -110,9 +110,8 @@ class ExplorationMemory:
         self.visits = np.zeros((self.rows, self.cols), np.int32)
         self.table_known = np.zeros((self.rows, self.cols), np.int8)  # -1 lacked, 0 not asked, 1 answered
         self.in_view = np.zeros((self.rows, self.cols), bool)  # a camera saw the robot near: never hidden
-        self.focus = np.zeros(
-            (0, 2)
-        )  # where a held target's camera saw the robot: the sweep goes there first
+        # Where a held target's camera saw the robot: the sweep goes there first.
+        self.focus = np.zeros((0, 2))
         self._visited_ns = np.full((self.rows, self.cols), -1, np.int64)  # first seen visited by probe_points
         self._asked_ns = np.full((self.rows, self.cols), -1, np.int64)  # last asked by probe_points
         jj, ii = np.meshgrid(np.arange(self.cols), np.arange(self.rows))
@@ -314,9 +313,8 @@ class RandomWalkConfig:
     min_turn_rad: float = math.radians(60)
     max_turn_rad: float = math.radians(180)
     open_min_m: float = 1.5  # with sonar headings given: turn only towards a reading at least this long ...
-    open_weight_power: float = (
-        2.0  # ... picked with a chance growing as range ** this (corridors: along them)
-    )
+    # ... picked with a chance growing as range ** this (corridors: along them)
+    open_weight_power: float = 2.0
 
 
 class RandomWalk:
