@@ -21,8 +21,10 @@ Scenarios:
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import json
 import math
+import multiprocessing
 import sys
 import time
 from dataclasses import replace
@@ -41,12 +43,21 @@ DT_S = 0.1
 
 
 class LockstepRun:
-    """One robot of a simulation driven by a navigator core, one 100 ms tick at a time."""
+    """One robot of a simulation driven by a navigator core, one 100 ms tick at a time; `without` leaves
+    the world's people and/or its unmapped clutter out (to tell what each costs)."""
 
-    def __init__(self, world_name: str, seed: int, config: NavigatorConfig) -> None:
+    def __init__(
+        self, world_name: str, seed: int, config: NavigatorConfig, without: tuple[str, ...] = ()
+    ) -> None:
         from sim.simulation import Simulation
+        from sim.world import load_world
 
-        self.sim = Simulation(world_name, seed=seed)
+        world = load_world(world_name)
+        if "people" in without:
+            world = world.model_copy(update={"people": ()})
+        if "unmapped" in without:
+            world = world.model_copy(update={"solids": tuple(s for s in world.solids if s.in_prior_map)})
+        self.sim = Simulation(world, seed=seed)
         self.robot_id = self.sim.robot_ids[0]
         self.model = robot_model(self.sim.robot(self.robot_id).spec.model)
         self.prior_map = self.sim.world.load_prior_map()
@@ -216,13 +227,15 @@ def eval_goals(world: str, n_goals: int, seed: int, config: NavigatorConfig) -> 
     }
 
 
-def eval_wander(worlds: list[str], minutes_each: float, seed: int, config: NavigatorConfig) -> dict:
+def eval_wander(
+    worlds: list[str], minutes_each: float, seed: int, config: NavigatorConfig, without: tuple[str, ...] = ()
+) -> dict:
     """Explore each world for `minutes_each` sim-minutes; count stalls."""
     stalls: dict[str, int] = {}
     people: dict[str, int] = {}
     explored: dict[str, float] = {}
     for world in worlds:
-        run = LockstepRun(world, seed, replace(config, wander="explore"))
+        run = LockstepRun(world, seed, replace(config, wander="explore"), without)
         for _ in range(int(round(minutes_each * 60 / DT_S))):
             run.tick()
         stalls[world] = run.stalls
@@ -305,11 +318,13 @@ def time_profile(motion: list[tuple[float, float, bool]], dt_s: float = DT_S) ->
     }
 
 
-def eval_coverage(world: str, minutes: float, seed: int, config: NavigatorConfig) -> dict:
+def eval_coverage(
+    world: str, minutes: float, seed: int, config: NavigatorConfig, without: tuple[str, ...] = ()
+) -> dict:
     """Visible-floor coverage after `minutes` of exploration, and of a random walk from the same start."""
     out: dict = {"coverage_world": world, "coverage_minutes": minutes}
     for mode in ("explore", "random"):
-        run = LockstepRun(world, seed, replace(config, wander=mode))
+        run = LockstepRun(world, seed, replace(config, wander=mode), without)
         run.use_true_visibility_for_table_probes()
         target, _, origin = visible_floor(run)
         at_margin, _, _ = visible_floor(run, centre_clearance_m=run.core.grid.inflation_m)
@@ -326,6 +341,30 @@ def eval_coverage(world: str, minutes: float, seed: int, config: NavigatorConfig
     return out
 
 
+def eval_coverage_seeds(
+    world: str, minutes: float, seeds: list[int], config: NavigatorConfig, jobs: int, without: tuple[str, ...]
+) -> dict:
+    """`eval_coverage` on each seed (in `jobs` processes): the figures per seed, their mean and minimum."""
+    args = [(world, minutes, s, replace(config, seed=s), without) for s in seeds]
+    if jobs <= 1:
+        runs = [eval_coverage(*a) for a in args]
+    else:
+        ctx = multiprocessing.get_context("spawn")
+        with concurrent.futures.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+            runs = [f.result() for f in [pool.submit(eval_coverage, *a) for a in args]]
+    out: dict = {"coverage_world": world, "coverage_minutes": minutes, "coverage_seeds": seeds}
+    for name in ("coverage_frac", "coverage_frac_random_walk", "coverage_frac_at_margin"):
+        values = [r[name] for r in runs]
+        out[name] = round(float(np.mean(values)), 4)
+        out[name + "_min"] = min(values)
+        out[name + "_by_seed"] = values
+    out["coverage_seeds_at_least_0_90"] = sum(r["coverage_frac"] >= 0.90 for r in runs)
+    out["coverage_stall_events"] = sum(r["coverage_stall_events"] for r in runs)
+    out["random_walk_stall_events"] = sum(r["random_walk_stall_events"] for r in runs)
+    out["visible_floor_m2"] = runs[0]["visible_floor_m2"]
+    return out
+
+
 def main(argv: list[str]) -> int:
     """`intercept eval navigator`: goals, wander and coverage on the lockstep simulator."""
     ap = argparse.ArgumentParser(prog="intercept eval navigator", description=__doc__.split("\n\n")[0])
@@ -339,6 +378,22 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--wander-minutes", type=float, default=30.0, help="total sim-minutes of wander")
     ap.add_argument("--coverage-minutes", type=float, default=5.0)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--coverage-seeds",
+        type=int,
+        default=1,
+        help="coverage on this many seeds (seed, seed+1, ...): coverage_frac is then their mean, with "
+        "_min, _by_seed and coverage_seeds_at_least_0_90 beside it",
+    )
+    ap.add_argument("--jobs", type=int, default=1, help="coverage seeds run in this many processes at once")
+    ap.add_argument(
+        "--without",
+        choices=["people", "unmapped"],
+        action="append",
+        default=[],
+        help="leave the world's people, or its clutter the prior map lacks, out (repeatable; coverage and "
+        "wander): what each costs",
+    )
     ap.add_argument(
         "--only",
         choices=["goals", "wander", "coverage"],
@@ -361,12 +416,23 @@ def main(argv: list[str]) -> int:
         "goal_source": "true ground point (mapping store not in the loop)",
         "table_probe_source": "coverage: true camera visibility of visited points (mapping store stand-in)",
     }
+    without = tuple(sorted(set(args.without)))
+    if without:
+        report["without"] = list(without)  # goals are drawn on the world as it is
     if "goals" in only:
         report |= eval_goals(goal_world, args.goals, args.seed, config)
     if "wander" in only:
-        report |= eval_wander(wander_worlds, args.wander_minutes / len(wander_worlds), args.seed, config)
+        report |= eval_wander(
+            wander_worlds, args.wander_minutes / len(wander_worlds), args.seed, config, without
+        )
     if "coverage" in only:
-        report |= eval_coverage(coverage_world, args.coverage_minutes, args.seed, config)
+        if args.coverage_seeds > 1:
+            seeds = list(range(args.seed, args.seed + args.coverage_seeds))
+            report |= eval_coverage_seeds(
+                coverage_world, args.coverage_minutes, seeds, config, args.jobs, without
+            )
+        else:
+            report |= eval_coverage(coverage_world, args.coverage_minutes, args.seed, config, without)
     report["wall_s"] = round(time.monotonic() - t0, 1)
     if args.json:
         print(json.dumps(report))
