@@ -11,6 +11,7 @@ planner replans) or, in reactive wandering, turns toward the more open side.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,6 +49,8 @@ class AvoidConfig:
     yield_time_s: float = 2.5  # hold still when something approaching would reach the robot within this
     yield_hold_s: float = 1.0  # ... and for this long after it was last seen approaching
     contact_range_m: float = 0.05  # a sonar range at which a thing touches the body
+    map_guard_m: float = 0.01  # no translating that brings the body's circle nearer than this to the map's
+    # faces (a wall's end or an obstacle's corner beside the robot, where the sonar cones miss it)
 
 
 @dataclass(frozen=True)
@@ -185,6 +188,28 @@ def closing_speed(gaps: list[tuple[int, float]], v_mps: float) -> float:
     g = np.array([x[1] for x in gaps])
     slope = float(np.polyfit(t - t[-1], g, 1)[0])
     return float(np.clip(-slope - max(v_mps, 0.0), 0.0, 2.0))
+
+
+def map_guard(
+    v_mps: float,
+    pose: tuple[float, float, float],
+    face_distance: Callable[[np.ndarray], np.ndarray],
+    robot: RobotModel,
+    config: AvoidConfig,
+) -> float:
+    """Forbid translating (0) when a step of 5 cm that way would bring the body's circle nearer to the map's
+    faces, and within `map_guard_m` of them: the plan keeps off the walls, but turning onto a new path the
+    body can swing into a corner the sonar does not see. Turning in place stays allowed."""
+    if v_mps == 0.0 or config.map_guard_m < 0:
+        return v_mps
+    x, y, theta = pose
+    step = math.copysign(0.05, v_mps)
+    here, ahead = face_distance(
+        np.array([[x, y], [x + step * math.cos(theta), y + step * math.sin(theta)]], np.float64)
+    )
+    if ahead < robot.radius_m + config.map_guard_m and ahead < here:
+        return 0.0
+    return v_mps
 
 
 def guard(v_mps: float, points: np.ndarray, robot: RobotModel, config: AvoidConfig) -> float:

@@ -37,9 +37,17 @@ from schemas.messages import (
 )
 from schemas.prior_map import PriorMap
 from schemas.robot_model import RobotModel
-from services.navigator.avoid import AvoidConfig, SonarPicture, avoid, guard, to_world, watch_gap
+from services.navigator.avoid import (
+    AvoidConfig,
+    SonarPicture,
+    avoid,
+    guard,
+    map_guard,
+    to_world,
+    watch_gap,
+)
 from services.navigator.fsm import reported_mode, select_behaviour
-from services.navigator.grid import OccupancyGrid, rasterize
+from services.navigator.grid import OccupancyGrid, face_distance_m, rasterize
 from services.navigator.planner import PlannerConfig, plan, remaining_m
 from services.navigator.pursuit import Limits, PursuitConfig, VelocityLimiter, drop_passed, pursue
 from services.navigator.sweep import SweepExplorer
@@ -145,6 +153,9 @@ class NavigatorCore:
         self.limits = Limits.from_robot(robot)
         self.limiter = VelocityLimiter(self.limits)
         self.sonar = SonarPicture(robot, config.avoid, prior_map.segments())
+        # The map's faces, interior walls (lines on the map, built thick) as thick as the lanes take them.
+        wall_m = config.explore.lane_wall_extra_m
+        self._face_distance = lambda xy: face_distance_m(xy, prior_map, wall_m)
         self.memory = ExplorationMemory(self.grid, config.explore)
         self.explorer = SweepExplorer(
             self.grid,
@@ -543,6 +554,7 @@ class NavigatorCore:
                 self.robot,
                 self.config.avoid,
             )
+            guarded = map_guard(guarded, self.pose, self._face_distance, self.robot, self.config.avoid)
             if guarded != v:
                 avoiding = True
                 v = self.limiter.v_mps = guarded  # a hard stop: the limiter's ramp is no use against contact

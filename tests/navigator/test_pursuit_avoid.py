@@ -160,3 +160,34 @@ def test_a_mapped_wall_by_the_front_corner_leaves_room_to_the_body_circle_with_m
     # Something the map does not show is still measured to the square corridor.
     clutter = avoid(0.2, 0.0, pts, ROBOT, AvoidConfig(mapped_disc=True), turn_when_blocked=False)
     assert clutter.v_mps == 0.0
+
+
+def test_map_guard_stops_the_body_swinging_into_a_wall_end_but_lets_it_turn_and_leave() -> None:
+    from schemas.prior_map import PriorMap
+    from services.navigator.avoid import map_guard
+    from services.navigator.grid import face_distance_m
+
+    # A partition from the south wall to (2, 1.5), drawn as a line, built 8 cm thick (counted 6 cm).
+    room = PriorMap(
+        name="room",
+        outline=((0.0, 0.0), (4.0, 0.0), (4.0, 3.0), (0.0, 3.0)),
+        walls=(((2.0, 0.0), (2.0, 1.5)),),
+    )
+
+    def distance(xy: np.ndarray) -> np.ndarray:
+        return face_distance_m(xy, room, 0.06)
+
+    cfg = AvoidConfig()
+    # 0.34 m from the partition's end (its face 0.28 m off), heading at it: within 5 cm the body's circle
+    # would come nearer than 0.26 m.
+    towards = math.atan2(1.5 - 1.82, 2.0 - 2.12)
+    pose = (2.12, 1.82, towards)
+    assert float(distance(np.array([[2.12, 1.82]]))[0]) > ROBOT.radius_m + cfg.map_guard_m
+    assert map_guard(0.3, pose, distance, ROBOT, cfg) == 0.0
+    assert map_guard(-0.1, pose, distance, ROBOT, cfg) == -0.1, "backing away from it"
+    assert map_guard(0.0, pose, distance, ROBOT, cfg) == 0.0, "turning in place"
+    assert map_guard(0.3, (2.12, 1.82, towards + math.pi), distance, ROBOT, cfg) == 0.3, "driving away"
+    # Along a lane by the outer wall, 4 cm off it: driving on is not stopped.
+    assert map_guard(0.4, (3.0, ROBOT.radius_m + 0.04, 0.0), distance, ROBOT, cfg) == 0.4
+    # Off: the same step is taken.
+    assert map_guard(0.3, pose, distance, ROBOT, AvoidConfig(map_guard_m=-1.0)) == 0.3
