@@ -554,7 +554,9 @@ class NavigatorCore:
                 self.robot,
                 self.config.avoid,
             )
-            guarded = map_guard(guarded, self.pose, self._face_distance, self.robot, self.config.avoid)
+            if behaviour is NavMode.WANDER:
+                # Approaching a goal it stays off: by a doorway's jamb it held the robot from the door.
+                guarded = map_guard(guarded, self.pose, self._face_distance, self.robot, self.config.avoid)
             if guarded != v:
                 avoiding = True
                 v = self.limiter.v_mps = guarded  # a hard stop: the limiter's ramp is no use against contact
