@@ -47,7 +47,7 @@ from services.navigator.avoid import (
     watch_gap,
 )
 from services.navigator.fsm import reported_mode, select_behaviour
-from services.navigator.grid import OccupancyGrid, face_distance_m, rasterize
+from services.navigator.grid import FaceDistance, OccupancyGrid, rasterize
 from services.navigator.planner import PlannerConfig, plan, remaining_m
 from services.navigator.pursuit import Limits, PursuitConfig, VelocityLimiter, drop_passed, pursue
 from services.navigator.sweep import SweepExplorer
@@ -154,8 +154,7 @@ class NavigatorCore:
         self.limiter = VelocityLimiter(self.limits)
         self.sonar = SonarPicture(robot, config.avoid, prior_map.segments())
         # The map's faces, interior walls (lines on the map, built thick) as thick as the lanes take them.
-        wall_m = config.explore.lane_wall_extra_m
-        self._face_distance = lambda xy: face_distance_m(xy, prior_map, wall_m)
+        self._face_distance = FaceDistance(prior_map, config.explore.lane_wall_extra_m)
         self.memory = ExplorationMemory(self.grid, config.explore)
         self.explorer = SweepExplorer(
             self.grid,

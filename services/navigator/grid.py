@@ -118,13 +118,15 @@ class OccupancyGrid:
 WALL_HALF_THICKNESS_M = 0.05
 
 
-def face_distance_m(xy: np.ndarray, prior_map: PriorMap, wall_half_thickness_m: float) -> np.ndarray:
-    """(N,) distance from points to the map's faces: the outline and obstacle edges, and the interior walls
-    (lines on the map) less `wall_half_thickness_m`."""
-    solid = PriorMap(name=prior_map.name, outline=prior_map.outline, obstacles=prior_map.obstacles)
-    d = distance_to_segments(xy, solid.segments())
-    if prior_map.walls:
-        walls = np.asarray(
+class FaceDistance:
+    """Distance from points to a map's faces: the outline and obstacle edges, and the interior walls (lines on
+    the map) less `wall_half_thickness_m`. The segments are taken from the map once (it is called on every
+    control step)."""
+
+    def __init__(self, prior_map: PriorMap, wall_half_thickness_m: float) -> None:
+        solid = PriorMap(name=prior_map.name, outline=prior_map.outline, obstacles=prior_map.obstacles)
+        self._solid = solid.segments()
+        self._walls = np.asarray(
             [
                 (a[0], a[1], b[0], b[1])
                 for line in prior_map.walls
@@ -132,8 +134,19 @@ def face_distance_m(xy: np.ndarray, prior_map: PriorMap, wall_half_thickness_m: 
             ],
             np.float64,
         ).reshape(-1, 4)
-        d = np.minimum(d, np.maximum(distance_to_segments(xy, walls) - wall_half_thickness_m, 0.0))
-    return d
+        self._half_thickness_m = wall_half_thickness_m
+
+    def __call__(self, xy: np.ndarray) -> np.ndarray:
+        """(N,) distances of the (N, 2) points."""
+        d = distance_to_segments(xy, self._solid)
+        if len(self._walls):
+            d = np.minimum(d, np.maximum(distance_to_segments(xy, self._walls) - self._half_thickness_m, 0.0))
+        return d
+
+
+def face_distance_m(xy: np.ndarray, prior_map: PriorMap, wall_half_thickness_m: float) -> np.ndarray:
+    """(N,) distance from points to the map's faces (see `FaceDistance`)."""
+    return FaceDistance(prior_map, wall_half_thickness_m)(xy)
 
 
 def rasterize(

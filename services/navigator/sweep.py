@@ -21,7 +21,7 @@ import numpy as np
 from scipy import ndimage
 
 from schemas.prior_map import PriorMap
-from services.navigator.grid import OccupancyGrid, face_distance_m, rasterize
+from services.navigator.grid import FaceDistance, OccupancyGrid, rasterize
 from services.navigator.planner import CostField, PlannerConfig
 from services.navigator.pursuit import PursuitConfig
 from services.navigator.wander import ExplorationMemory, FrontierExplorer, WanderConfig
@@ -57,17 +57,11 @@ class SweepExplorer:
             if config.lane_spacing_m > 0
             else (np.zeros((0, 2)), np.zeros(0, np.int64))
         )
-        if prior_map is not None and len(self.samples):
-            _stretch_ends(
-                self.samples,
-                self.piece,
-                lambda xy: face_distance_m(xy, prior_map, config.lane_wall_extra_m),
-                clearance,
-                0.25 * grid.resolution_m,
-            )
         self._face_distance: Callable[[np.ndarray], np.ndarray] | None = None
         if prior_map is not None:
-            self._face_distance = lambda xy: face_distance_m(xy, prior_map, config.lane_wall_extra_m)
+            self._face_distance = FaceDistance(prior_map, config.lane_wall_extra_m)
+        if self._face_distance is not None and len(self.samples):
+            _stretch_ends(self.samples, self.piece, self._face_distance, clearance, 0.25 * grid.resolution_m)
         self.lane_clearance_m = clearance
         self.swept = np.zeros(len(self.samples), bool)
         self._beside = _beside(self.samples, self.piece, config.lane_spacing_m)
