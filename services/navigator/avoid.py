@@ -46,6 +46,9 @@ class AvoidConfig:
     approach_window_s: float = 0.8  # an unmapped reading's range is fitted over this window ...
     approach_min_mps: float = 0.4  # ... and something closing faster than this on its own is approaching
     approach_range_m: float = 2.5  # only things this near count
+    approach_max_turn_rad: float = 0.1  # readings taken when the robot faced more than this away from now
+    # are left out of the fit: a turning beam sweeps from one surface to another (a wall, the box) and
+    # its range jumps as if something approached (session 9: 11 s of false yields a paper run, 9 holds)
     yield_time_s: float = 2.5  # hold still when something approaching would reach the robot within this
     yield_hold_s: float = 1.0  # ... and for this long after it was last seen approaching
     contact_range_m: float = 0.05  # a sonar range at which a thing touches the body
@@ -76,7 +79,7 @@ class SonarPicture:
         self._front = {s.index for s in robot.front_sonars()}
         self._ranges: dict[int, tuple[float, int, tuple[float, float] | None]] = {}
         self._gaps: list[tuple[int, float]] = []
-        self._unmapped: dict[int, list[tuple[int, float]]] = {}
+        self._unmapped: dict[int, list[tuple[int, float, float | None]]] = {}  # (stamp, range, heading)
         self.max_range_m = robot.sonar_max_range_m
 
     def update(self, sonar: Sonar, pose: tuple[float, float, float] | None = None) -> None:
@@ -96,13 +99,24 @@ class SonarPicture:
                 self.config.explain_tolerance_m,
             )
         horizon = sonar.stamp_ns - int(self.config.approach_window_s * 1e9)
+        heading = None if pose is None else pose[2]
         for (index, range_m), spot in zip(items, spots, strict=True):
             self._ranges[index] = (range_m, sonar.stamp_ns, spot)
             if spot is not None or range_m >= min(0.98 * sonar.max_range_m, self.config.approach_range_m):
                 self._unmapped.pop(index, None)
                 continue
-            hist = [h for h in self._unmapped.get(index, []) if h[0] >= horizon]
-            self._unmapped[index] = [*hist, (sonar.stamp_ns, range_m)]
+            hist = [
+                h
+                for h in self._unmapped.get(index, [])
+                if h[0] >= horizon and not self._turned_from(h[2], heading)
+            ]
+            self._unmapped[index] = [*hist, (sonar.stamp_ns, range_m, heading)]
+
+    def _turned_from(self, then: float | None, now: float | None) -> bool:
+        """The robot has turned more than `approach_max_turn_rad` between two headings (False if unknown)."""
+        if then is None or now is None:
+            return False
+        return abs(math.remainder(now - then, math.tau)) > self.config.approach_max_turn_rad
 
     def approaching(self, stamp_ns: int, v_mps: float) -> tuple[float, float]:
         """(seconds until the soonest thing the map does not explain, closing on the robot faster than

@@ -162,3 +162,20 @@ def test_robot_does_not_yield_to_something_standing_still() -> None:
     core, speeds = _approach_run([1.5] * 20)
     assert core.sonar.approaching(core._now_ns, 0.0)[0] == math.inf
     assert speeds[-1] > 0.0
+
+
+def test_a_turning_beam_sweeping_onto_something_near_is_not_an_approach() -> None:
+    """Turning in place at the cruise rate, a sonar's beam swings from a far surface onto a near one: its
+    range falls as fast as a person walking at the robot would make it fall, but nothing moved."""
+    ranges = [2.0, 1.6, 1.2, 0.8]
+
+    def ttc(turn_rate_radps: float) -> float:
+        pic = SonarPicture(ROBOT, AvoidConfig(), ROOM.segments())
+        for k, r in enumerate(ranges):
+            stamp = 1_000_000_000 + k * 100_000_000
+            msg = Sonar(stamp_ns=stamp, robot_id="r1", ranges_m={3: r}, max_range_m=ROBOT.sonar_max_range_m)
+            pic.update(msg, (1.0, 1.5, 0.1 * k * turn_rate_radps))
+        return pic.approaching(stamp, 0.0)[0]
+
+    assert ttc(0.0) < AvoidConfig().yield_time_s  # the same ranges facing one way: something approaches
+    assert ttc(1.047) == math.inf
