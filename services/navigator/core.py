@@ -748,7 +748,7 @@ class NavigatorCore:
             return v, w, []
         x, y, _ = self.pose
         cell = self._wander_cell
-        self.explorer.observe((x, y))
+        self.explorer.observe((x, y), self.pose[2])
         need_met = cell is not None and self.explorer.finished(cell)
         reached = bool(self._wander_path) and math.hypot(
             self._wander_path[-1][0] - x, self._wander_path[-1][1] - y

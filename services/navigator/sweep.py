@@ -71,6 +71,7 @@ class SweepExplorer:
             )
         self._xy: tuple[float, float] | None = None
         self._blocked_until = np.zeros(len(self.samples), np.int64)
+        self._lane_dir = _lane_directions(self.samples, self.piece)
         self._approach = self._approach_cells()
         self._sample_cell = np.array([memory.cell_of((float(x), float(y))) for x, y in self.samples]).reshape(
             -1, 2
@@ -88,12 +89,18 @@ class SweepExplorer:
         out[ok] = np.stack([ri[cells[ok, 0], cells[ok, 1]], ci[cells[ok, 0], cells[ok, 1]]], axis=1)
         return out
 
-    def observe(self, xy: tuple[float, float]) -> None:
-        """The robot's centre is at `xy`: samples within `lane_passed_m` are swept."""
+    def observe(self, xy: tuple[float, float], heading_rad: float | None = None) -> None:
+        """The robot's centre is at `xy`: samples within `lane_passed_m` are swept; with `heading_rad`, only
+        while it heads along their lane within `lane_along_rad` (crossing a lane on the way elsewhere
+        would split it in two runs, and each run costs a lane change)."""
         self._xy = xy
         if len(self.samples):
             d = np.hypot(self.samples[:, 0] - xy[0], self.samples[:, 1] - xy[1])
-            self.swept |= d <= self.config.lane_passed_m
+            passed = d <= self.config.lane_passed_m
+            if heading_rad is not None and self.config.lane_along_rad < math.pi / 2:
+                along = np.abs(np.cos(heading_rad - self._lane_dir)) >= math.cos(self.config.lane_along_rad)
+                passed &= along | (d <= self.config.lane_end_m)  # a run's end reached from any side
+            self.swept |= passed
 
     def lanes_left(self) -> int:
         """Samples still to sweep."""
@@ -495,3 +502,19 @@ def _runs(todo: np.ndarray, piece: np.ndarray) -> list[tuple[int, int]]:
     if start is not None:
         runs.append((start, len(todo) - 1))
     return runs
+
+
+def _lane_directions(samples: np.ndarray, piece: np.ndarray) -> np.ndarray:
+    """(N,) the direction (radians) of each sample's lane piece; a one-sample piece takes the others'."""
+    out = np.zeros(len(samples))
+    common = 0.0
+    for k in np.unique(piece):
+        idx = np.nonzero(piece == k)[0]
+        if len(idx) >= 2:
+            d = samples[idx[-1]] - samples[idx[0]]
+            common = out[idx] = math.atan2(d[1], d[0])
+    for k in np.unique(piece):
+        idx = np.nonzero(piece == k)[0]
+        if len(idx) < 2:
+            out[idx] = common
+    return out

@@ -57,6 +57,7 @@ class WanderConfig:
     lane_sample_m: float = 0.2  # lane progress is tracked at points this far apart
     lane_push_m: float = 0.05  # outer lanes move up to this far out, to the exact clearance (sweep._push_out)
     lane_passed_m: float = 0.2  # a lane point is swept once the robot's centre passes this close
+    lane_along_rad: float = 0.6  # ... while heading along the lane within this (π/2: any heading)
     lane_end_m: float = 0.04  # a lane is done when the robot's centre is this close to its end
     lane_turn_cost_m: float = 1.4  # travel-cost equivalent of turning round (π rad), to and onto a lane
     lane_hidden_cost_m: float = 3.0  # extra cost of a lane amid floor no camera's table answers

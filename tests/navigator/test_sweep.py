@@ -179,3 +179,27 @@ def test_a_turning_beam_sweeping_onto_something_near_is_not_an_approach() -> Non
 
     assert ttc(0.0) < AvoidConfig().yield_time_s  # the same ranges facing one way: something approaches
     assert ttc(1.047) == math.inf
+
+
+def test_crossing_a_lane_does_not_split_it_but_driving_along_or_reaching_its_end_sweeps() -> None:
+    """Lanes run along x in ROOM. Crossing one on the way elsewhere leaves it whole (one run, one lane change
+    later); driving along it sweeps it; a run's end reached from any side counts."""
+    ex = NavigatorCore(ROOM, ROBOT, NavigatorConfig()).explorer
+    lane_y = float(np.unique(np.round(ex.samples[:, 1], 3))[2])
+    on_lane = np.nonzero(np.abs(ex.samples[:, 1] - lane_y) < 1e-3)[0]
+    mid = on_lane[len(on_lane) // 2]
+    x = float(ex.samples[mid, 0]) + 0.1  # between two samples
+    for y in np.linspace(lane_y - 0.4, lane_y + 0.4, 17):  # straight across, heading north
+        ex.observe((x, float(y)), math.pi / 2)
+    assert not ex.swept[on_lane].any()
+    for y in np.linspace(lane_y - 0.4, lane_y + 0.4, 17):  # the same line without a heading: any counts
+        ex.observe((x, float(y)))
+    assert ex.swept[mid] and ex.swept[mid + 1] and not ex.swept[on_lane].all()
+    ex.swept[:] = False
+    for xx in np.linspace(x - 0.5, x + 0.5, 21):  # along it, heading east
+        ex.observe((float(xx), lane_y + 0.05), 0.0)
+    near = on_lane[np.abs(ex.samples[on_lane, 0] - x) <= 0.5]
+    assert ex.swept[near].all() and ex.swept.sum() == len(near)
+    end = on_lane[-1]
+    ex.observe((float(ex.samples[end, 0]) - 0.02, lane_y), math.pi / 2)  # at the lane's end, facing north
+    assert ex.swept[end]
