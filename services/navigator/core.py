@@ -553,9 +553,7 @@ class NavigatorCore:
                 self.robot,
                 self.config.avoid,
             )
-            if behaviour is NavMode.WANDER:
-                # Approaching a goal it stays off: by a doorway's jamb it held the robot from the door.
-                guarded = map_guard(guarded, self.pose, self._face_distance, self.robot, self.config.avoid)
+            guarded = map_guard(guarded, self.pose, self._face_distance, self.robot, self.config.avoid)
             if guarded != v:
                 avoiding = True
                 v = self.limiter.v_mps = guarded  # a hard stop: the limiter's ramp is no use against contact
@@ -641,6 +639,11 @@ class NavigatorCore:
                 return 0.0, 0.0, []
         path = np.asarray(g.path)
         v, w = pursue(self.pose, path, self.limits, self.config.pursuit)
+        if map_guard(v, self.pose, self._face_distance, self.robot, self.config.avoid) != v:
+            # Cutting the corner round a wall's end the sonar does not see: steer back onto the path (it
+            # keeps the inflation from the walls) before going on.
+            near = replace(self.config.pursuit, lookahead_m=self.config.avoid.map_guard_lookahead_m)
+            v, w = pursue(self.pose, path, self.limits, near)
         remaining = remaining_m(g.path, self.pose[:2])
         if remaining < g.best_remaining_m - self.config.progress_m:
             if math.isfinite(g.best_remaining_m):

@@ -5,8 +5,11 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from schemas.messages import EStop, EventKind, LookupReply, NavMode, Target
 from schemas.robot_model import robot_model
+from services.navigator.avoid import AvoidConfig
 from services.navigator.core import NavigatorConfig, NavigatorCore
 from tests.navigator.kinematic import ROOMS, KinematicRobot, run
 
@@ -221,3 +224,39 @@ def test_odd_inputs_do_not_crash_the_core() -> None:
     assert [e.kind for e in core.step(body.t_ns + 3).events] == [EventKind.GOAL_REJECTED]
     core.on_lookup_reply(_target(body, target_id="never-asked"), _answer(target, (7.0, 4.0)))
     assert core.goal is None, "a reply nobody asked for is ignored"
+
+
+def test_a_goal_round_a_wall_end_is_reached_without_the_body_touching_the_wall() -> None:
+    """Set off beside a partition's end, facing it, for a goal behind it: the map guard holds the body off
+    the end the sonar cones miss, and the approach steers back onto its path (which keeps the inflation
+    from the walls) instead of waiting there."""
+    from schemas.prior_map import PriorMap
+    from services.navigator.grid import face_distance_m
+
+    room = PriorMap(
+        name="room",
+        outline=((0.0, 0.0), (4.0, 0.0), (4.0, 3.0), (0.0, 3.0)),
+        walls=(((2.0, 0.0), (2.0, 1.5)),),
+    )
+    start = (2.12, 1.82, math.atan2(1.5 - 1.82, 2.0 - 2.12))
+    closest = {}
+    for guard_m in (AvoidConfig().map_guard_m, -1.0):
+        config = NavigatorConfig(robot_id="r1", wander="off", avoid=AvoidConfig(map_guard_m=guard_m))
+        core = NavigatorCore(room, ROBOT, config)
+        body = KinematicRobot(ROBOT, room, start)
+        run(core, body, 0.3)
+        _give_goal(core, body, (1.0, 0.6))
+        track: list[tuple[float, float]] = []
+
+        def done(res, track=track, body=body) -> bool:
+            track.append((body.x, body.y))
+            return any(e.kind is EventKind.GOAL_REACHED for e in res.events)
+
+        results = run(core, body, 60.0, until=done)
+        assert EventKind.GOAL_REACHED in _kinds(results)
+        closest[guard_m] = float(face_distance_m(np.asarray(track), room, 0.06).min())
+    # The partition counted 6 cm thick each side (it is built thicker than its line): the guarded body keeps
+    # the guard's centimetre from it all the way; unguarded, the same start comes closer.
+    keep = ROBOT.radius_m + AvoidConfig().map_guard_m
+    assert closest[AvoidConfig().map_guard_m] >= keep
+    assert closest[-1.0] < keep
