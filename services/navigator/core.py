@@ -72,6 +72,7 @@ class NavigatorConfig:
     wander: WanderMode = "explore"
     progress_m: float = 0.15  # remaining distance must shrink by this much ...
     blocked_s: float = 3.0  # ... within this long, or the plan counts as blocked
+    leave_check_m: float = 0.5  # see `_leaves_clear`
     avoid_blocked_s: float = 1.5  # the way ahead shut this long also counts as blocked
     max_replans: int = 24  # blocked replans (net of progress made since) before a goal is aborted: a robot or
     # person in a corridor moves on within a minute; giving up after 8 (~30 s) lost office targets
@@ -846,10 +847,31 @@ class NavigatorCore:
             if k and grid is grids[k - 1]:
                 continue
             choice = self.explorer.choose(self.pose, now, grid)
-            if choice is not None and choice[0][0] == "lane":
+            if (
+                choice is not None
+                and choice[0][0] == "lane"
+                and (k == 0 or self._leaves_clear(choice[1], grids[0]))
+            ):
                 return choice
             first = first or choice
         return first
+
+    def _leaves_clear(self, path: list[tuple[float, float]], grid: OccupancyGrid) -> bool:
+        """The path's first `leave_check_m` keeps off the clutter on `grid` (no nearer than the robot's radius,
+        or than it stands now when nearer): a lane found only on a grid with less clutter must not begin
+        by driving into the clutter the robot stands beside (in the office it had stood 160 s by a box,
+        each such path aiming past the box's corner)."""
+        pts = np.asarray(path, np.float64)
+        if len(pts) < 2 or self.config.leave_check_m <= 0:
+            return True
+        seg = np.hypot(*np.diff(pts, axis=0).T)
+        s = np.concatenate([[0.0], np.cumsum(seg)])
+        at = np.arange(0.05, min(self.config.leave_check_m, float(s[-1])) + 1e-9, 0.05)
+        if not len(at):
+            return True
+        probe = np.stack([np.interp(at, s, pts[:, 0]), np.interp(at, s, pts[:, 1])], axis=1)
+        here = float(grid.clearance_at(pts[:1])[0])
+        return bool((grid.clearance_at(probe) >= min(self.robot.radius_m, here - 0.02)).all())
 
     def _away_from_contact(self) -> float:
         """-0.1 m/s when the nearest mapped wall is ahead of the robot, +0.1 when behind; when none is within

@@ -203,3 +203,17 @@ def test_crossing_a_lane_does_not_split_it_but_driving_along_or_reaching_its_end
     end = on_lane[-1]
     ex.observe((float(ex.samples[end, 0]) - 0.02, lane_y), math.pi / 2)  # at the lane's end, facing north
     assert ex.swept[end]
+
+
+def test_a_lane_found_only_without_the_clutter_must_not_begin_by_driving_into_it() -> None:
+    """Boxed in by sonar clutter (a box the map lacks), the wander falls back to lanes planned on the map
+    alone; such a path is taken only when its first half metre keeps off the clutter the robot stands by."""
+    core = NavigatorCore(ROOM, ROBOT, NavigatorConfig())
+    box = np.array([[x, y] for x in np.linspace(1.6, 2.0, 9) for y in np.linspace(1.6, 2.0, 9)])
+    grid = core.grid.with_obstacles(box)
+    here = (2.25, 1.5)  # south-east of the box, 0.27 m from its corner (2.0, 1.6)
+    into = [here, (1.2, 2.4)]  # straight past the corner
+    away = [here, (3.2, 1.0)]
+    assert not core._leaves_clear(into, grid)
+    assert core._leaves_clear(away, grid)
+    assert core._leaves_clear(into, core.grid), "on the map alone nothing is in the way"
