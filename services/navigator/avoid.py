@@ -54,9 +54,7 @@ class AvoidConfig:
     contact_range_m: float = 0.05  # a sonar range at which a thing touches the body
     map_guard_m: float = 0.01  # no translating that brings the body's circle nearer than this to the map's
     # faces (a wall's end or an obstacle's corner beside the robot, where the sonar cones miss it)
-    map_guard_lookahead_m: float = (
-        0.15  # approaching a goal, held so: the look-ahead that steers back to the path
-    )
+    map_guard_lookahead_m: float = 0.15  # approaching a goal and held so: the look-ahead back onto the path
 
 
 @dataclass(frozen=True)

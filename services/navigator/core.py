@@ -72,8 +72,8 @@ class NavigatorConfig:
     wander: WanderMode = "explore"
     progress_m: float = 0.15  # remaining distance must shrink by this much ...
     blocked_s: float = 3.0  # ... within this long, or the plan counts as blocked
-    leave_check_m: float = 0.5  # see `_leaves_clear`
     avoid_blocked_s: float = 1.5  # the way ahead shut this long also counts as blocked
+    leave_check_m: float = 0.5  # a wander path from a grid with less clutter must keep off it this far
     max_replans: int = 24  # blocked replans (net of progress made since) before a goal is aborted: a robot or
     # person in a corridor moves on within a minute; giving up after 8 (~30 s) lost office targets
     stale_s: float = 1.0  # no sonar or pose this long: stop

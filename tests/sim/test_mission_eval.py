@@ -59,7 +59,13 @@ def test_short_mission_localizes_learns_a_table_and_intercepts_targets(tmp_path)
 
 def test_the_coverage_measure_gives_the_answers_a_client_gets_one_lookup_at_a_time():
     mission = Mission("paper", seed=0)
-    mission.run_for(100.0)  # past the detector's training: the table has started
+    mission.run_for(100.0)  # past the detector's training
+    for _ in range(
+        8
+    ):  # until the table has started: the robot crossed the camera's view localized (90-135 s)
+        if np.isfinite(mission.click_errors("cam0", "default")["errors"]).any():
+            break
+        mission.run_for(10.0)
     for method in ("default", "buckets", "fitted"):
         batch = mission.click_errors("cam0", method)["errors"]
         single = mission.click_errors_one_by_one("cam0", method)
