@@ -18,11 +18,13 @@ def test_short_mission_localizes_learns_a_table_and_intercepts_targets(tmp_path)
     report = tmp_path / "mission.png"
     out = subprocess.run(
         intercept_argv(
-            "eval", "mission", "--world", "paper", "--wander-minutes", "2", "--targets", "2",
+            "eval", "mission", "--world", "paper", "--wander-minutes", "3", "--targets", "2",
             "--target-timeout-s", "60", "--report", str(report), "--json",
         ),
         cwd=REPO, capture_output=True, text=True, timeout=600,
     )  # fmt: skip
+    # 3 minutes: since session 9's sweep order the table of seed 0 starts at ~130 s when the localizer's range
+    # tables are built fresh (at ~90 s from an older cache), so 2 minutes of wander ended before it.
     assert out.returncode == 0, out.stderr[-3000:]
     result = json.loads(out.stdout)
     for name in (
@@ -53,7 +55,7 @@ def test_short_mission_localizes_learns_a_table_and_intercepts_targets(tmp_path)
             assert t["seen_at_pixel"] == "robot:r1" or t["seen_at_pixel"].startswith("person:"), t
         assert (t["miss_px"] == 0) == t["success"], t
         assert 0.0 <= t["converged_frac"] <= 1.0 and t["travelled_m"] >= 0.0, t
-    assert result["sim_s"] >= 120
+    assert result["sim_s"] >= 180
     assert report.exists() and report.stat().st_size > 10_000
 
 
