@@ -71,7 +71,7 @@ class SweepExplorer:
             )
         self._xy: tuple[float, float] | None = None
         self._blocked_until = np.zeros(len(self.samples), np.int64)
-        self._lane_dir = _lane_directions(self.samples, self.piece)
+        self._lane_axis = _lane_axis(self.samples, self.piece)
         self._approach = self._approach_cells()
         self._sample_cell = np.array([memory.cell_of((float(x), float(y))) for x, y in self.samples]).reshape(
             -1, 2
@@ -97,9 +97,11 @@ class SweepExplorer:
         if len(self.samples):
             d = np.hypot(self.samples[:, 0] - xy[0], self.samples[:, 1] - xy[1])
             passed = d <= self.config.lane_passed_m
-            if heading_rad is not None and self.config.lane_along_rad < math.pi / 2:
-                along = np.abs(np.cos(heading_rad - self._lane_dir)) >= math.cos(self.config.lane_along_rad)
-                passed &= along | (d <= self.config.lane_end_m)  # a run's end reached from any side
+            axis = self._lane_axis
+            if heading_rad is not None and axis is not None and self.config.lane_along_rad < math.pi / 2:
+                facing = abs(math.cos(heading_rad) * axis[0] + math.sin(heading_rad) * axis[1])
+                if facing < math.cos(self.config.lane_along_rad):
+                    passed &= d <= self.config.lane_end_m  # across the lanes: only a run's end, from any side
             self.swept |= passed
 
     def lanes_left(self) -> int:
@@ -411,12 +413,9 @@ def _beside(samples: np.ndarray, piece: np.ndarray, spacing_m: float) -> np.ndar
     """(N, 2) for each sample the nearest sample of the neighbouring lane on either side (index N: none)."""
     n = len(samples)
     out = np.full((n, 2), n, np.int64)
-    multi = [k for k in np.unique(piece) if (piece == k).sum() >= 2]
-    if not multi:
+    d = _lane_axis(samples, piece)
+    if d is None:
         return out
-    idx = np.nonzero(piece == multi[0])[0]
-    d = samples[idx[-1]] - samples[idx[0]]
-    d = d / max(float(np.hypot(*d)), 1e-9)
     along = samples @ d
     across = samples @ np.array([-d[1], d[0]])
     da = along[None, :] - along[:, None]
@@ -467,12 +466,9 @@ def _push_out(
     as a whole and up to `max_m`, as far as the exact distance to the walls still keeps `clearance_m`: the
     raster lays the outer lanes up to a fine cell short of it, and the strip of floor along the wall then
     stays just out of the body's reach."""
-    multi = [k for k in np.unique(piece) if (piece == k).sum() >= 2]
-    if not multi:
+    d = _lane_axis(samples, piece)
+    if d is None:
         return
-    idx = np.nonzero(piece == multi[0])[0]
-    d = samples[idx[-1]] - samples[idx[0]]
-    d = d / max(float(np.hypot(*d)), 1e-9)
     normal = np.array([-d[1], d[0]])
     steps = np.linspace(0.0, max_m, 11)[1:]
     n = len(samples)
@@ -504,17 +500,12 @@ def _runs(todo: np.ndarray, piece: np.ndarray) -> list[tuple[int, int]]:
     return runs
 
 
-def _lane_directions(samples: np.ndarray, piece: np.ndarray) -> np.ndarray:
-    """(N,) the direction (radians) of each sample's lane piece; a one-sample piece takes the others'."""
-    out = np.zeros(len(samples))
-    common = 0.0
+def _lane_axis(samples: np.ndarray, piece: np.ndarray) -> np.ndarray | None:
+    """The unit vector along the lanes (all pieces are parallel: `lay_lanes` lays them along x or y), from
+    the first piece of two or more samples; None when there is none."""
     for k in np.unique(piece):
         idx = np.nonzero(piece == k)[0]
         if len(idx) >= 2:
             d = samples[idx[-1]] - samples[idx[0]]
-            common = out[idx] = math.atan2(d[1], d[0])
-    for k in np.unique(piece):
-        idx = np.nonzero(piece == k)[0]
-        if len(idx) < 2:
-            out[idx] = common
-    return out
+            return d / max(float(np.hypot(*d)), 1e-9)
+    return None
