@@ -1,9 +1,14 @@
 """What a service adapter is handed: typed bus access whose handlers all run on one worker thread, timers,
-events, health and a clean stop.
+queries answered later, work off the worker thread, devices, events, health and a clean stop.
 
 zenoh delivers samples on its own threads; a long callback there drops messages. So callbacks only enqueue
 the raw payload; validation and the handler run on the service's worker thread, in arrival order. A
 `latest_only` subscription keeps just the newest payload (frames: a late frame is worthless).
+
+The context does not know its transport. Live it holds a zenoh `Bus`, the host's clocks and devices, and
+`spin()` runs the worker loop. In lockstep evaluation (`services.runtime.lockstep`) it holds an in-process
+bus, a virtual clock and the simulator's devices, and the lockstep hub runs its queue and timers
+(`run_pending`, `run_due_timers`) in a fixed order, so the same seed gives the same run.
 """
 
 from __future__ import annotations
@@ -14,10 +19,10 @@ import logging
 import os
 import queue
 import threading
-import time
 import traceback
 from collections import defaultdict
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any, TypeVar
 
 import zenoh
@@ -25,8 +30,11 @@ import zenoh
 from schemas.keys import Keys
 from schemas.messages import Event, EventKind, Health, Message
 from services.runtime.bus import Bus, TypedPublisher, decode, default_max_bytes, reply
+from services.runtime.clock import Clock, WallClock
+from services.runtime.devices import Devices, LiveDevices
 
 M = TypeVar("M", bound=Message)
+T = TypeVar("T")
 
 #: Bound of the worker queue; beyond it new inputs are dropped (and counted) rather than piling up.
 MAX_QUEUED = 10_000
@@ -40,10 +48,21 @@ SUPERSEDED = "superseded by a newer sample"
 class ServiceContext:
     """One running service instance."""
 
-    def __init__(self, service: str, instance_id: str, bus: Bus, *, health_period_s: float = 2.0):
+    def __init__(
+        self,
+        service: str,
+        instance_id: str,
+        bus: Bus,
+        *,
+        clock: Clock | None = None,
+        devices: Devices | None = None,
+        health_period_s: float = 2.0,
+    ):
         self.service = service
         self.instance_id = instance_id
         self.bus = bus
+        self.clock: Clock = clock or WallClock()
+        self.devices: Devices = devices or LiveDevices(self)
         self.keys: Keys = bus.keys
         self.log = logging.getLogger(f"intercept.{service}.{instance_id}")
         self.stopping = threading.Event()
@@ -53,12 +72,13 @@ class ServiceContext:
         self.drop_reasons: dict[str, int] = defaultdict(int)
         self.status = "ok"
         self.status_detail = ""
-        self._started = time.monotonic()
+        self._started = self.clock.monotonic_s()
         self._last_input: float | None = None
         self._queue: queue.Queue[Callable[[], None]] = queue.Queue(MAX_QUEUED)
         self._timers: list[tuple[float, int, float, Callable[[], None]]] = []
         self._timer_ids = itertools.count()
         self._stop_callbacks: list[Callable[[], None]] = []
+        self._requests: ThreadPoolExecutor | None = None
         self._log_windows: dict[tuple[str, str], list[float]] = {}
         self._counter_lock = threading.Lock()
         self._health_pub = bus.publisher(self.keys.health(service, instance_id), Health)
@@ -162,18 +182,72 @@ class ServiceContext:
                 if answer is not None:
                     reply(query, answer)
 
+        if self.synchronous:  # lockstep: one thread, and the asker waits for the answer
+            return self.bus.queryable_raw(key_expr, work)
         return self.bus.queryable_raw(key_expr, lambda q: self._enqueue(lambda: work(q), str(q.key_expr)))
 
     def get(self, key_expr: str, request: Message, reply_model: type[M], timeout_s: float = 1.0) -> list[M]:
-        """Query the bus and wait (at most `timeout_s`) for the valid replies."""
+        """Query the bus and wait (at most `timeout_s`) for the valid replies (blocks the caller)."""
         return self.bus.get(key_expr, request, reply_model, timeout_s)
+
+    def request(
+        self,
+        key_expr: str,
+        request: Message,
+        reply_model: type[M],
+        on_replies: Callable[[list[M], str], None],
+        timeout_s: float = 1.0,
+    ) -> None:
+        """Query the bus without waiting: `on_replies(replies, failure)` runs on the worker thread when the
+        answers are in (`failure` is "" unless the query itself failed). Queries go out one at a time, in
+        the order asked."""
+
+        def ask() -> None:
+            try:
+                replies, failure = self.bus.get(key_expr, request, reply_model, timeout_s), ""
+            except Exception as exc:  # noqa: BLE001 - the bus refused the query: the caller hears why
+                replies, failure = [], f"query on {key_expr} failed: {exc}"
+            self._enqueue(lambda: on_replies(replies, failure), key_expr)
+
+        if self.synchronous:
+            ask()
+            return
+        if self._requests is None:
+            self._requests = ThreadPoolExecutor(1, thread_name_prefix=f"{self.service}-requests")
+        self._requests.submit(ask)
+
+    def background(
+        self, fn: Callable[[], T], on_done: Callable[[T], None], on_error: Callable[[Exception], None]
+    ) -> None:
+        """Run `fn()` off the worker thread (seconds of work, e.g. building a table); then `on_done(result)`
+        or `on_error(exception)` on the worker thread."""
+
+        def work() -> None:
+            try:
+                result = fn()
+            except Exception as exc:  # noqa: BLE001 - reported to the caller, not a crash
+                self._enqueue(lambda error=exc: on_error(error), "background")
+                return
+            self._enqueue(lambda: on_done(result), "background")
+
+        if self.synchronous:
+            work()
+        else:
+            threading.Thread(target=work, name=f"{self.service}-background", daemon=True).start()
+
+    @property
+    def synchronous(self) -> bool:
+        """True on a lockstep bus: one thread runs everything, queries are answered before `get` returns."""
+        return bool(getattr(self.bus, "synchronous", False))
 
     # ------------------------------------------------------------------ scheduling
     def every(self, period_s: float, fn: Callable[[], None]) -> None:
         """Run `fn()` on the worker thread every `period_s` seconds."""
         if period_s <= 0:
             raise ValueError("period_s must be positive")
-        heapq.heappush(self._timers, (time.monotonic() + period_s, next(self._timer_ids), period_s, fn))
+        heapq.heappush(
+            self._timers, (self.clock.monotonic_s() + period_s, next(self._timer_ids), period_s, fn)
+        )
 
     def call_soon(self, fn: Callable[[], None]) -> None:
         """Hand `fn` to the worker thread (safe from any thread)."""
@@ -183,10 +257,10 @@ class ServiceContext:
         """Run `fn()` when the service stops (in reverse order of registration)."""
         self._stop_callbacks.append(fn)
 
-    @staticmethod
-    def now_ns() -> int:
-        """Wall-clock time in ns, for stamping at receipt (adapters only; cores use message stamps)."""
-        return time.time_ns()
+    def now_ns(self) -> int:
+        """Time of day in ns from this context's clock, for stamping at receipt (adapters only; cores use
+        message stamps)."""
+        return self.clock.now_ns()
 
     # ------------------------------------------------------------------ health and drops
     def count_drop(self, source: str, reason: str) -> None:
@@ -210,7 +284,7 @@ class ServiceContext:
 
     def health(self) -> Health:
         """This instance's health now."""
-        now = time.monotonic()
+        now = self.clock.monotonic_s()
         with self._counter_lock:
             return Health(
                 stamp_ns=self.now_ns(),
@@ -240,23 +314,39 @@ class ServiceContext:
             while not self.stopping.is_set():
                 timeout = 0.2
                 if self._timers:
-                    timeout = min(timeout, max(0.0, self._timers[0][0] - time.monotonic()))
+                    timeout = min(timeout, max(0.0, self._timers[0][0] - self.clock.monotonic_s()))
                 try:
                     item = self._queue.get(timeout=timeout)
                 except queue.Empty:
                     item = None
                 if item is not None:
                     self._run(item)
-                self._run_due_timers()
+                self.run_due_timers()
         finally:
-            self._shutdown()
+            self.shutdown()
 
     def stop(self) -> None:
         """Ask the worker loop to finish (safe from any thread or signal handler)."""
         self.stopping.set()
 
-    def _run_due_timers(self) -> None:
-        now = time.monotonic()
+    def run_pending(self) -> int:
+        """Run every queued item now, including those queued meanwhile; how many ran (lockstep driving)."""
+        ran = 0
+        while True:
+            try:
+                item = self._queue.get_nowait()
+            except queue.Empty:
+                return ran
+            self._run(item)
+            ran += 1
+
+    def next_timer_s(self) -> float | None:
+        """When the next timer is due on this context's clock (None without timers)."""
+        return self._timers[0][0] if self._timers else None
+
+    def run_due_timers(self) -> None:
+        """Run the timers due by now; a timer that fell behind skips its missed ticks."""
+        now = self.clock.monotonic_s()
         while self._timers and self._timers[0][0] <= now:
             due, tid, period, fn = heapq.heappop(self._timers)
             self._run(fn)
@@ -285,18 +375,22 @@ class ServiceContext:
     def _note_input(self) -> None:
         with self._counter_lock:
             self.received += 1
-            self._last_input = time.monotonic()
+            self._last_input = self.clock.monotonic_s()
 
     def _log_limited(self, source: str, reason: str, line: str) -> None:
-        now = time.monotonic()
+        now = self.clock.monotonic_s()
         window = self._log_windows.setdefault((source, reason), [])
         window[:] = [t for t in window if now - t < LOG_WINDOW_S]
         if len(window) < LOG_BURST:
             window.append(now)
             self.log.warning(line)
 
-    def _shutdown(self) -> None:
+    def shutdown(self) -> None:
+        """Run the stop callbacks (newest first), end pending queries and close the bus."""
+        self.stopping.set()
         for fn in reversed(self._stop_callbacks):
             self._run(fn)
         self._stop_callbacks.clear()
+        if self._requests is not None:
+            self._requests.shutdown(wait=False, cancel_futures=True)
         self.bus.close()
