@@ -1,19 +1,18 @@
 """The camera service: `intercept service camera --id cam0 [--config FILE]`.
 
 Reads any OpenCV capture source and publishes CameraFrame on `cam/<cam_id>/frame` (kind "frame": dropped
-under congestion). The capture runs on its own thread (grabber.py) and publishes frames directly (zenoh
-publishers are thread-safe); faults and recoveries go to the worker thread as CAMERA_FAULT / CAMERA_OK events.
+under congestion). The capture is the context's device (`ctx.devices.open_capture`: live, the grabber's own
+thread, grabber.py, publishing frames directly, as zenoh publishers are thread-safe); faults and recoveries
+reach the worker thread and become CAMERA_FAULT / CAMERA_OK events.
 """
 
 from __future__ import annotations
 
-import threading
-
 from pydantic import Field
 
 from schemas.messages import CameraFrame, EventKind
-from services.camera.core import FramePublisherCore, FrameSpec
-from services.camera.grabber import CaptureOptions, Grabber
+from services.camera.core import FrameSpec
+from services.camera.grabber import CaptureOptions
 from services.runtime import ServiceContext, ServiceSettings
 
 SERVICE = "camera"
@@ -44,7 +43,7 @@ class Settings(ServiceSettings):
 
 
 def start(ctx: ServiceContext, settings: Settings) -> None:
-    """Start the capture thread; it stops with the service."""
+    """Open the capture; it stops with the service."""
     cam_id = settings.cam_id or ctx.instance_id
     spec = FrameSpec(
         cam_id=cam_id,
@@ -58,32 +57,20 @@ def start(ctx: ServiceContext, settings: Settings) -> None:
     pub = ctx.publisher(ctx.keys.frame(cam_id), CameraFrame, kind="frame")
 
     def on_status(state: str, text: str) -> None:
-        def report() -> None:
-            if state == "fault":
-                ctx.set_status("fault", text)
-                ctx.event(EventKind.CAMERA_FAULT, text, severity="warning", cam_id=cam_id)
-            else:
-                ctx.set_status("ok")
-                ctx.event(EventKind.CAMERA_OK, text, cam_id=cam_id)
+        if state == "fault":
+            ctx.set_status("fault", text)
+            ctx.event(EventKind.CAMERA_FAULT, text, severity="warning", cam_id=cam_id)
+        else:
+            ctx.set_status("ok")
+            ctx.event(EventKind.CAMERA_OK, text, cam_id=cam_id)
 
-        ctx.call_soon(report)
-
-    grabber = Grabber(
-        settings.source,
-        FramePublisherCore(spec),
-        pub.put,
-        on_status,
-        CaptureOptions(
-            realtime_files=settings.realtime_files,
-            loop_files=settings.loop_files,
-            open_timeout_s=settings.open_timeout_s,
-            read_timeout_s=settings.read_timeout_s,
-            backoff_initial_s=settings.backoff_initial_s,
-            backoff_max_s=settings.backoff_max_s,
-        ),
-        clock_ns=ctx.now_ns,
-        stop=ctx.stopping,
+    options = CaptureOptions(
+        realtime_files=settings.realtime_files,
+        loop_files=settings.loop_files,
+        open_timeout_s=settings.open_timeout_s,
+        read_timeout_s=settings.read_timeout_s,
+        backoff_initial_s=settings.backoff_initial_s,
+        backoff_max_s=settings.backoff_max_s,
     )
-    thread = threading.Thread(target=grabber.run, name=f"camera-{cam_id}", daemon=True)
-    thread.start()
-    ctx.on_stop(lambda: thread.join(timeout=settings.read_timeout_s + 1.0))
+    capture = ctx.devices.open_capture(settings.source, spec, options, pub.put, on_status)
+    ctx.on_stop(capture.close)

@@ -3,14 +3,13 @@
 Subscribes `cam/<cam>/frame` (latest only), `robot/<id>/odom` and `robot/<id>/pose` of the configured robots
 and `cam/<cam>/command` (relearn); publishes Detections on `cam/<cam>/detections` for every frame, a debug
 mask at a low rate on `cam/<cam>/mask`, and -- when autonomous targets are enabled -- Targets on
-`target/<cam>` with an INTRUDER_SEEN event. A helper thread asks the mapping store (`map/<cam>/lookup`,
-ground -> pixel) where each robot's latest converged pose should appear; the answer is handed to the core
-as a predicted pixel with its uncertainty, grown with the pose's age.
+`target/<cam>` with an INTRUDER_SEEN event. Every `predict_period_s` it asks the mapping store
+(`map/<cam>/lookup`, ground -> pixel, answered later without holding up frames) where each robot's latest
+converged pose should appear; the answer is handed to the core as a predicted pixel with its uncertainty,
+grown with the pose's age.
 """
 
 from __future__ import annotations
-
-import threading
 
 import cv2
 from pydantic import BaseModel, Field
@@ -105,7 +104,7 @@ def core_config(cam_id: str, s: Settings) -> DetectorConfig:
 
 
 class Detector:
-    """Worker-thread side: everything but the lookup thread runs on the service's one worker thread."""
+    """Everything runs on the service's one worker thread."""
 
     def __init__(self, ctx: ServiceContext, s: Settings) -> None:
         self.ctx, self.s = ctx, s
@@ -119,7 +118,6 @@ class Detector:
         self.state = ""
         self.auto_relearns = 0
         self.poses: dict[str, PoseEstimate] = {}
-        self.pose_lock = threading.Lock()
         self.predicted: dict[str, tuple[int, tuple[float, float], float]] = {}
         """robot -> (pose stamp ns, pixel, 1-sigma px)"""
 
@@ -192,8 +190,7 @@ class Detector:
 
     def on_pose(self, pose: PoseEstimate, key: str) -> None:
         if pose.converged:
-            with self.pose_lock:
-                self.poses[pose.robot_id] = pose
+            self.poses[pose.robot_id] = pose
 
     def on_command(self, cmd: DetectorCommand, key: str) -> None:
         if cmd.cam_id != self.cam_id:
@@ -212,30 +209,30 @@ class Detector:
                 out[rid] = (pixel, sigma + self.s.predict_lag_pxps * age_s)
         return out
 
-    def lookup_loop(self) -> None:
-        """Helper thread: ask the mapping store where each robot's latest pose appears in this camera."""
+    def ask_predictions(self) -> None:
+        """Ask the mapping store where each robot's latest converged pose appears in this camera."""
         key = self.ctx.keys.lookup(self.cam_id)
-        while not self.ctx.stopping.wait(self.s.predict_period_s):
-            with self.pose_lock:
-                poses = list(self.poses.values())
-            for pose in poses:
-                req = LookupRequest(
-                    stamp_ns=pose.stamp_ns, cam_id=self.cam_id, direction="ground_to_pixel",
-                    point=(pose.x_m, pose.y_m), robot_heading_rad=pose.theta_rad, robot_id=pose.robot_id,
-                )  # fmt: skip
-                try:
-                    replies = self.ctx.get(key, req, LookupReply, timeout_s=0.3)
-                except Exception as exc:  # noqa: BLE001 - a missing mapping store is normal
-                    self.ctx.log.debug("lookup failed: %s", exc)
-                    continue
-                good = [r for r in replies if r.known and r.point is not None]
-                if good:
-                    r = good[0]
-                    sigma = float(r.uncertainty if r.uncertainty is not None else 20.0)
-                    item = (pose.stamp_ns, (float(r.point[0]), float(r.point[1])), sigma)
-                    self.ctx.call_soon(
-                        lambda rid=pose.robot_id, item=item: self.predicted.__setitem__(rid, item)
-                    )
+        for pose in list(self.poses.values()):
+            req = LookupRequest(
+                stamp_ns=pose.stamp_ns, cam_id=self.cam_id, direction="ground_to_pixel",
+                point=(pose.x_m, pose.y_m), robot_heading_rad=pose.theta_rad, robot_id=pose.robot_id,
+            )  # fmt: skip
+            self.ctx.request(
+                key,
+                req,
+                LookupReply,
+                lambda replies, failure, pose=pose: self._on_prediction(pose, replies, failure),
+                timeout_s=0.3,
+            )
+
+    def _on_prediction(self, pose: PoseEstimate, replies: list[LookupReply], failure: str) -> None:
+        if failure:  # a missing mapping store is normal
+            self.ctx.log.debug("lookup failed: %s", failure)
+        good = [r for r in replies if r.known and r.point is not None]
+        if good:
+            r = good[0]
+            sigma = float(r.uncertainty if r.uncertainty is not None else 20.0)
+            self.predicted[pose.robot_id] = (pose.stamp_ns, (float(r.point[0]), float(r.point[1])), sigma)
 
 
 def start(ctx: ServiceContext, settings: Settings) -> None:
@@ -248,6 +245,4 @@ def start(ctx: ServiceContext, settings: Settings) -> None:
         ctx.subscribe(keys.odom(rid), Odometry, det.on_odom)
         ctx.subscribe(keys.pose(rid), PoseEstimate, det.on_pose)
     if settings.predict:
-        thread = threading.Thread(target=det.lookup_loop, name=f"detector-lookup-{det.cam_id}", daemon=True)
-        thread.start()
-        ctx.on_stop(lambda: thread.join(timeout=2.0))
+        ctx.every(settings.predict_period_s, det.ask_predictions)

@@ -8,7 +8,6 @@ LOCALIZATION_OK / LOCALIZATION_LOST events. All logic is in localizer.py (time f
 
 from __future__ import annotations
 
-import threading
 from pathlib import Path
 from typing import Any
 
@@ -46,7 +45,7 @@ class Settings(ServiceSettings):
 
 
 def start(ctx: ServiceContext, settings: Settings) -> None:
-    """Wire the localizer to the bus; the range table is loaded (or built, seconds) on a side thread."""
+    """Wire the localizer to the bus; the range table is loaded (or built, seconds) off the worker thread."""
     robot_id = settings.robot_id or ctx.instance_id
     prior_map = load_prior_map(settings.map_file)
     model = robot_model(settings.model)
@@ -55,16 +54,13 @@ def start(ctx: ServiceContext, settings: Settings) -> None:
     cloud_pub = ctx.publisher(ctx.keys.particles(robot_id), ParticleCloud)
     state: dict[str, Any] = {"loc": None, "stamp_ns": None, "cloud_stamp_ns": None}
 
-    def build() -> None:
-        try:
-            loc = Localizer(
-                prior_map, model, config, robot_id, seed=settings.seed, cache_dir=settings.table_cache_dir
-            )
-        except Exception as exc:  # noqa: BLE001 - reported as the service's status, not a crash
-            text = f"cannot build the localizer on map {prior_map.name!r}: {exc}"
-            ctx.call_soon(lambda: ctx.set_status("fault", text))
-            return
-        ctx.call_soon(lambda: ready(loc))
+    def build() -> Localizer:
+        return Localizer(
+            prior_map, model, config, robot_id, seed=settings.seed, cache_dir=settings.table_cache_dir
+        )
+
+    def failed(exc: Exception) -> None:  # reported as the service's status, not a crash
+        ctx.set_status("fault", f"cannot build the localizer on map {prior_map.name!r}: {exc}")
 
     def ready(loc: Localizer) -> None:
         state["loc"] = loc
@@ -118,4 +114,4 @@ def start(ctx: ServiceContext, settings: Settings) -> None:
     if config.other_robots:
         ctx.subscribe(ctx.keys.pose(ALL), PoseEstimate, on_any_pose)
     ctx.every(settings.particles_period_s, publish_cloud)
-    threading.Thread(target=build, name="localizer-table", daemon=True).start()
+    ctx.background(build, ready, failed)

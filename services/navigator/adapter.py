@@ -2,14 +2,12 @@
 
 Subscribes the robot's pose, sonar, odometry and e-stop, targets from the configured cameras and their
 coverage; asks the mapping store (`map/<cam>/lookup`) to turn each target into a ground point; publishes
-`robot/<id>/cmd_vel` (kind "command"), `robot/<id>/nav` and goal events. Lookups run on their own thread so a
-slow mapping store never stalls the control loop; the answers come back to the worker thread.
+`robot/<id>/cmd_vel` (kind "command"), `robot/<id>/nav` and goal events. Lookups are answered later
+(`ctx.request`), so a slow mapping store never stalls the control loop.
 """
 
 from __future__ import annotations
 
-import queue
-import threading
 from pathlib import Path
 from typing import Literal
 
@@ -93,8 +91,6 @@ class Navigator:
         # Sensor time extrapolated by the wall clock since the newest input, for the control timer.
         self._last_stamp_ns = 0
         self._last_wall_ns = 0
-        self._jobs: queue.Queue[tuple[str, LookupRequest, object]] = queue.Queue(maxsize=256)
-        self._thread = threading.Thread(target=self._lookup_loop, name="navigator-lookups", daemon=True)
 
     def start(self) -> None:
         """Declare subscriptions and timers."""
@@ -109,7 +105,6 @@ class Navigator:
             ctx.subscribe(keys.coverage(cam), Coverage, self.on_coverage, latest_only=True)
         ctx.every(1.0 / self.settings.control_rate_hz, self.control)
         ctx.every(self.settings.probe_period_s, self.probe_tables)
-        self._thread.start()
         ctx.on_stop(self._stop)
 
     def _input(self, msg, handler) -> None:  # noqa: ANN001 - any message and its core handler
@@ -139,39 +134,28 @@ class Navigator:
                 self._submit(("probe", request, xy))
 
     def _submit(self, job: tuple[str, LookupRequest, object]) -> None:
-        try:
-            self._jobs.put_nowait(job)
-        except queue.Full:
-            self.ctx.count_drop("lookup queue", "full: mapping store too slow")
-            if job[0] == "target":
-                self.core.on_lookup_reply(job[2], None, failure="navigator lookup queue full")  # type: ignore[arg-type]
+        kind, request, what = job
+        self.ctx.request(
+            self.ctx.keys.lookup(request.cam_id),
+            request,
+            LookupReply,
+            lambda replies, failure: self._on_replies(kind, request, what, replies, failure),
+            timeout_s=self.settings.lookup_timeout_s,
+        )
 
-    def _lookup_loop(self) -> None:
-        while not self.ctx.stopping.is_set():
-            try:
-                kind, request, what = self._jobs.get(timeout=0.2)
-            except queue.Empty:
-                continue
-            key = self.ctx.keys.lookup(request.cam_id)
-            try:
-                replies = self.ctx.get(key, request, LookupReply, timeout_s=self.settings.lookup_timeout_s)
-                failure = (
-                    ""
-                    if replies
-                    else (
-                        f"no mapping store answered for camera {request.cam_id} within "
-                        f"{self.settings.lookup_timeout_s:.1f} s"
-                    )
-                )
-            except Exception as exc:  # the bus refused the query: report it as the reason
-                replies, failure = [], f"lookup on {key} failed: {exc}"
-            reply = next((r for r in replies if r.known), replies[0] if replies else None)
-            if kind == "target":
-                self.ctx.call_soon(
-                    lambda t=what, r=reply, f=failure: self.core.on_lookup_reply(t, r, failure=f)
-                )
-            elif reply is not None:
-                self.ctx.call_soon(lambda xy=what, r=reply: self.core.on_table_answer(xy, r.known, r.seen))
+    def _on_replies(
+        self, kind: str, request: LookupRequest, what: object, replies: list[LookupReply], failure: str
+    ) -> None:
+        if not replies and not failure:
+            failure = (
+                f"no mapping store answered for camera {request.cam_id} within "
+                f"{self.settings.lookup_timeout_s:.1f} s"
+            )
+        reply = next((r for r in replies if r.known), replies[0] if replies else None)
+        if kind == "target":
+            self.core.on_lookup_reply(what, reply, failure=failure)  # type: ignore[arg-type]
+        elif reply is not None:
+            self.core.on_table_answer(what, reply.known, reply.seen)  # type: ignore[arg-type]
 
     def _now_stamp(self) -> int:
         if self._last_wall_ns == 0:
@@ -201,7 +185,6 @@ class Navigator:
     def _stop(self) -> None:
         stop = VelocityCommand(stamp_ns=self._now_stamp(), robot_id=self.robot_id, v_mps=0.0, omega_radps=0.0)
         self.cmd_pub.put(stop)
-        self._thread.join(timeout=2.0)
 
 
 def start(ctx: ServiceContext, settings: Settings) -> None:

@@ -41,6 +41,8 @@ MAX_QUEUED = 10_000
 #: At most this many log lines per (source, reason) every LOG_WINDOW_S; the rest are counted.
 LOG_BURST = 5
 LOG_WINDOW_S = 10.0
+#: At most this many queries wait for `request` to send them; beyond it a request fails at once.
+MAX_PENDING_REQUESTS = 256
 #: The drop reason of samples replaced by a newer one before the worker reached them (`latest_only`).
 SUPERSEDED = "superseded by a newer sample"
 
@@ -79,6 +81,7 @@ class ServiceContext:
         self._timer_ids = itertools.count()
         self._stop_callbacks: list[Callable[[], None]] = []
         self._requests: ThreadPoolExecutor | None = None
+        self._pending_requests = 0
         self._log_windows: dict[tuple[str, str], list[float]] = {}
         self._counter_lock = threading.Lock()
         self._health_pub = bus.publisher(self.keys.health(service, instance_id), Health)
@@ -200,15 +203,25 @@ class ServiceContext:
     ) -> None:
         """Query the bus without waiting: `on_replies(replies, failure)` runs on the worker thread when the
         answers are in (`failure` is "" unless the query itself failed). Queries go out one at a time, in
-        the order asked."""
+        the order asked; with MAX_PENDING_REQUESTS waiting, a new one fails at once (counted as a drop)."""
 
         def ask() -> None:
             try:
                 replies, failure = self.bus.get(key_expr, request, reply_model, timeout_s), ""
             except Exception as exc:  # noqa: BLE001 - the bus refused the query: the caller hears why
                 replies, failure = [], f"query on {key_expr} failed: {exc}"
+            with self._counter_lock:
+                self._pending_requests -= 1
             self._enqueue(lambda: on_replies(replies, failure), key_expr)
 
+        with self._counter_lock:
+            full = self._pending_requests >= MAX_PENDING_REQUESTS
+            if not full:
+                self._pending_requests += 1
+        if full:
+            self.count_drop(key_expr, "too many queries waiting")
+            self._enqueue(lambda: on_replies([], f"query on {key_expr} not sent: too many waiting"), key_expr)
+            return
         if self.synchronous:
             ask()
             return
