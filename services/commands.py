@@ -62,6 +62,11 @@ def _parser() -> argparse.ArgumentParser:
     )
     sv.add_argument("--id", required=True, help="instance id (camera id, robot id, ...)")
     sv.add_argument("--config", type=Path, default=None, help="settings YAML file")
+    sv.add_argument(
+        "--settings-digest",
+        action="store_true",
+        help="print the digest of the settings this instance would run with, and exit",
+    )
 
     sm = sub.add_parser("sim", help="run the simulator (robots over ARCOS/TCP, cameras over MJPEG/HTTP)")
     sm.add_argument("args", nargs=argparse.REMAINDER, help="simulator options (see `intercept sim --help`)")
@@ -143,7 +148,7 @@ def _router(args: argparse.Namespace) -> int:
 def _service(args: argparse.Namespace) -> int:
     from services.runtime.service import run_service
 
-    return run_service(args.name, args.id, args.config)
+    return run_service(args.name, args.id, args.config, digest_only=args.settings_digest)
 
 
 def _sim(args: argparse.Namespace) -> int:

@@ -59,11 +59,16 @@ def run_service(
     config_path: str | Path | None = None,
     values: dict[str, Any] | None = None,
     bus_config: BusConfig | None = None,
+    digest_only: bool = False,
 ) -> int:
-    """Run a service instance in this process until SIGINT/SIGTERM; returns the exit code."""
+    """Run a service instance in this process until SIGINT/SIGTERM; returns the exit code. With
+    `digest_only`, print the digest of the settings it would run with and return."""
     adapter = load_adapter(name)
     service = getattr(adapter, "SERVICE", name)
     settings = adapter.Settings.load(service, config_path, values)
+    if digest_only:
+        print(settings.digest())
+        return 0
     bus = Bus(bus_config or BusConfig.from_env().with_identity(f"{service}-{instance_id}"))
     ctx = ServiceContext(service, instance_id, bus)
 
@@ -73,7 +78,12 @@ def run_service(
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    ctx.log.info("starting (prefix %s, bus %s)", bus.config.prefix, ",".join(bus.config.zenoh_connect))
+    ctx.log.info(
+        "starting (prefix %s, bus %s, settings %s)",
+        bus.config.prefix,
+        ",".join(bus.config.zenoh_connect),
+        settings.digest(),
+    )
     try:
         adapter.start(ctx, settings)
     except Exception:

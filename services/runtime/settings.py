@@ -5,6 +5,7 @@ A service `foo` reads `INTERCEPT_FOO_<FIELD>` (nested fields with `__`), e.g. `I
 
 from __future__ import annotations
 
+import hashlib
 from contextvars import ContextVar
 from pathlib import Path
 from typing import Any, Self
@@ -38,6 +39,11 @@ class ServiceSettings(BaseSettings):
         file_secret_settings: PydanticBaseSettingsSource,
     ) -> tuple[PydanticBaseSettingsSource, ...]:
         return init_settings, env_settings, _YamlData(settings_cls)
+
+    def digest(self) -> str:
+        """A short hash of every field's value: which settings an instance runs with (logged at start,
+        reported by evaluations)."""
+        return hashlib.sha256(self.model_dump_json().encode()).hexdigest()[:16]
 
     @classmethod
     def load(cls, service: str, path: str | Path | None = None, values: dict[str, Any] | None = None) -> Self:

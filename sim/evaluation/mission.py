@@ -1,22 +1,27 @@
-"""`intercept eval mission`: the whole intercept, measured against the simulator's ground truth.
+"""`intercept eval mission`: the whole intercept as deployed, measured against the simulator's ground truth.
 
-The same cores the services run (bridge protocol path, localizer, detector, mapping store, navigator) are
-wired to the lockstep simulator (see `stack.py`), far faster than real time. Phases, as in the published
-experiment:
+Every service runs through its own adapter (`start(ctx, settings)`) with the settings `deploy/sim.yaml` gives
+it (`deployment.py`: more robots and cameras are more instances of the same services), on the lockstep
+transport: an in-process bus and a virtual clock the simulator advances (`services.runtime.lockstep`), far
+faster than real time. The bridges speak ARCOS to the simulated robots over in-memory lines and the cameras
+encode the rendered images as the camera service does (`devices.py`); only the transport and the clock differ
+from a site. Phases, as in the published experiment:
 
-1. **Wander** (`--wander-minutes`): the robots explore; the localizer converges; each camera's table fills
+1. **Wander** (`--wander-minutes`): the robots explore; the localizers converge; each camera's table fills
    from (detection, pose) pairs.
 2. **Targets** (`--targets N`): random reachable floor points that some camera sees are "clicked" at their
-   true pixel in that camera; each robot in turn intercepts its targets. A target succeeds when the robot's
-   body covers the clicked pixel in that camera's image (the published criterion), judged on the rendered
-   truth labels of that frame drawn with that robot's body alone (a person waiting in front of it, or the
-   other robot passing, hides it but does not undo the arrival); each target also says what the camera
-   showed at the pixel.
+   true pixel in that camera (a Target on the bus, as the console sends it); each robot in turn intercepts
+   its targets. A target succeeds when the robot's body covers the clicked pixel in that camera's image (the
+   published criterion), judged on the rendered truth labels of that frame drawn with that robot's body alone
+   (a person waiting in front of it, or the other robot passing, hides it but does not undo the arrival);
+   each target also says what the camera showed at the pixel.
 
 Metrics (one JSON object with `--json`; a PNG report): localization convergence and tracking error; coverage
-over time; ground-click error of the published bucket method and of the default method; per target success,
-final distance to the true ground point and time against the shortest-path time at cruise speed; the
-detector's robot-pick rate; all per camera and per robot.
+over time; ground-click error of the published bucket method and of the default method, asked of the mapping
+store one lookup per floor pixel as a client asks; per target success, final distance to the true ground
+point and time against the shortest-path time at cruise speed; the detector's robot-pick rate; all per camera
+and per robot; and how the run was wired: `wiring`, `camera_fps` per camera, and per service instance its
+`settings_digest` and the fields the world changed from the manifest.
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ import concurrent.futures
 import json
 import math
 import multiprocessing
+import shutil
 import sys
 import tempfile
 import time
@@ -36,19 +42,31 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from schemas.messages import EventKind, LookupRequest, PoseEstimate, Target, TargetSource
-from services.localizer.raycast import DEFAULT_CACHE_DIR
-from services.mapstore.core import CoreConfig, MapStore
-from services.mapstore.storage import SampleStore
+from schemas.messages import (
+    Coverage,
+    Detections,
+    Event,
+    EventKind,
+    LookupReply,
+    LookupRequest,
+    NavigatorState,
+    Odometry,
+    PoseEstimate,
+    Target,
+    TargetSource,
+)
+from schemas.robot_model import robot_model
+from services.navigator.grid import rasterize
 from services.navigator.planner import path_length_m, plan
-from sim.evaluation.stack import CameraStack, RobotStack, nearest_label_pixel, shared_casters, stamp_ns
+from services.runtime.lockstep import LockstepHub
+from services.runtime.service import load_adapter
+from sim.evaluation.deployment import MANIFEST, Instance, mission_instances
+from sim.evaluation.devices import SimDevices
+from sim.evaluation.stack import EPOCH_NS, stamp_ns
 from sim.simulation import Simulation
 from sim.truth import label_legend
 from sim.world import World, load_world
 
-TICK_S = 0.1  # one SIP period: sense, act
-PROBE_PERIOD_S = 2.0
-REFIT_PERIOD_S = 2.0
 COVERAGE_PERIOD_S = 15.0
 FLOOR_STEP_M = 0.1  # spacing of the ground points used to measure clicks and coverage
 
@@ -71,13 +89,13 @@ class TargetResult:
         ""  # what the camera showed at the clicked pixel at the end (truth legend, or background)
     )
     miss_px: float = 0.0  # how far the robot's silhouette was from the clicked pixel (0 when covered)
-    converged_frac: float = 1.0  # share of the target's ticks the robot's localizer said it was converged
+    converged_frac: float = 1.0  # share of the target's steps the robot's localizer said it was converged
     travelled_m: float = 0.0  # how far the robot really drove for it
 
 
 @dataclass
 class Truth:
-    """Ground truth the harness keeps while running (never shown to the cores)."""
+    """Ground truth and what the harness heard on the bus while running (never shown to the services)."""
 
     history: dict[str, deque] = field(default_factory=dict)
     path: dict[str, list[tuple[float, float]]] = field(default_factory=dict)
@@ -92,130 +110,188 @@ class Truth:
 
 
 class Mission:
-    """One run of the mission in one world with one seed."""
+    """One run of the mission in one world with one seed: the deployed services on the lockstep transport."""
 
     def __init__(
         self,
         world: World | str,
         seed: int = 0,
-        profile: str = "default",
-        camera_fps: float = 5.0,
+        camera_fps: float | None = None,
         db_path: str | Path | None = None,
-        wander: str = "explore",
-        table_cache_dir: str | None = None,
+        manifest: Path = MANIFEST,
+        localizer_profile: str | None = None,
     ) -> None:
         self.world = world if isinstance(world, World) else load_world(world)
         self.seed = seed
         self.sim = Simulation(self.world, seed=seed)
         self.prior = self.world.load_prior_map()
-        casters = shared_casters(self.prior, [r.model for r in self.world.robots], profile, table_cache_dir)
-        self.robots = {
-            spec.id: RobotStack(
-                spec.id,
-                spec.model,
-                self.prior,
-                profile,
-                seed * 100 + i,
-                wander=wander,
-                caster=casters[spec.model],
-            )
-            for i, spec in enumerate(self.world.robots)
-        }
-        robot_ids = tuple(self.robots)
-        self.cameras = {
-            c.id: CameraStack.build(c.id, robot_ids, fps=min(camera_fps, c.fps)) for c in self.world.cameras
-        }
+        self.hub = LockstepHub(start_ns=stamp_ns(0.0))
+        self.devices = SimDevices(self.sim)
         if db_path is None:
-            self._tmp = tempfile.TemporaryDirectory(prefix="intercept-mission-")
-            db_path = Path(self._tmp.name) / "samples.db"
-        self.store = MapStore(SampleStore(db_path, synchronous="NORMAL"), CoreConfig())
+            shm = Path("/dev/shm")
+            self._tmp = tempfile.mkdtemp(prefix="intercept-mission-", dir=shm if shm.is_dir() else None)
+            db_path = Path(self._tmp) / "samples.db"
+        self.instances: list[Instance] = mission_instances(
+            self.world, self.devices.robot_url, self.devices.camera_url, Path(db_path), manifest
+        )
+        if localizer_profile is not None:
+            for inst in self.instances:
+                if inst.service == "localizer" and inst.config.get("profile") != localizer_profile:
+                    inst.config["profile"] = inst.overrides["profile"] = localizer_profile
+        self.digests: dict[str, str] = {}
+        self.overrides: dict[str, dict] = {}
+        self.settings: dict[str, object] = {}
+        self.robot_ids = [r.id for r in self.world.robots]
+        self.camera_fps = {c.id: min(camera_fps or c.fps, c.fps) for c in self.world.cameras}
         self.truth = Truth()
-        for rid in self.robots:
+        self._listen()
+        for inst in self.instances:
+            self._start(inst)
+        self.hub.settle()
+        nav = self.settings[f"navigator/{self.robot_ids[0]}"]
+        model = robot_model(self.world.robots[0].model)
+        self.grid = rasterize(
+            self.prior,
+            nav.grid_resolution_m,  # type: ignore[attr-defined]
+            model.radius_m + nav.inflation_margin_m,  # type: ignore[attr-defined]
+        )
+        for rid in self.robot_ids:
             self.truth.history[rid] = deque(maxlen=64)
             self.truth.path[rid] = []
             self.truth.track_err_m[rid] = []
             self.truth.heading_err_rad[rid] = []
-        for cid in self.cameras:
-            self.truth.picks[cid] = [0, 0]
-            self.truth.picks_with_person[cid] = [0, 0]
-            self.truth.picks_ready[cid] = [0, 0]
-            self.truth.picks_ready_with_person[cid] = [0, 0]
-            self.truth.confident[cid] = [0, 0]
+        for cid in self.camera_fps:
+            for tally in (
+                self.truth.picks,
+                self.truth.picks_with_person,
+                self.truth.picks_ready,
+                self.truth.picks_ready_with_person,
+                self.truth.confident,
+            ):
+                tally[cid] = [0, 0]
             self.truth.coverage[cid] = []
-        self.floor = {cid: self._visible_floor(cid) for cid in self.cameras}
-        self._next = {"probe": PROBE_PERIOD_S, "refit": REFIT_PERIOD_S, "coverage": 0.0}
-        self._robot_label = {rid: i + 1 for i, rid in enumerate(self.robots)}
+        self.floor = {cid: self._visible_floor(cid) for cid in self.camera_fps}
+        self._frame_index = dict.fromkeys(self.camera_fps, 0)
+        self._next_coverage_s = 0.0
+        self._robot_label = {rid: i + 1 for i, rid in enumerate(self.robot_ids)}
         self._legend = label_legend(self.world)
-        self._newest_det_ns = 0
+
+    # ---------------------------------------------------------------------------------------- wiring
+    def _start(self, inst: Instance) -> None:
+        adapter = load_adapter(inst.service)
+        service = getattr(adapter, "SERVICE", inst.service)
+        settings = adapter.Settings.load(service, None, inst.config)
+        ctx = self.hub.context(service, inst.instance_id)
+        ctx.devices = self.devices.for_context(ctx)
+        adapter.start(ctx, settings)
+        name = f"{service}/{inst.instance_id}"
+        self.digests[name] = settings.digest()
+        self.overrides[name] = inst.overrides
+        self.settings[name] = settings
+
+    def _listen(self) -> None:
+        """What the harness hears on the bus: poses, odometry, detections, navigator state, coverage, events."""
+        self.bus = self.hub.bus("evaluation")
+        keys = self.bus.keys
+        self.last_pose: dict[str, PoseEstimate] = {}
+        self.converged_at_s: dict[str, float | None] = dict.fromkeys(self.robot_ids)
+        self.stalls = dict.fromkeys(self.robot_ids, 0)
+        self._stalled = dict.fromkeys(self.robot_ids, False)
+        self.explored = dict.fromkeys(self.robot_ids, 0.0)
+        self.samples: dict[str, int] = {}
+        self.events: list[Event] = []
+        self._labels: dict[str, dict[int, np.ndarray]] = {c.id: {} for c in self.world.cameras}
+        self.bus.subscribe(keys.pose("*"), PoseEstimate, self._on_pose)
+        self.bus.subscribe(keys.odom("*"), Odometry, self._on_odom)
+        self.bus.subscribe(keys.detections("*"), Detections, self._on_detections)
+        self.bus.subscribe(keys.nav("*"), NavigatorState, self._on_nav)
+        self.bus.subscribe(keys.coverage("*"), Coverage, self._on_coverage)
+        self.bus.subscribe(keys.event("*"), Event, lambda e, _k: self.events.append(e))
+
+    def _on_pose(self, pose: PoseEstimate, _key: str) -> None:
+        rid = pose.robot_id
+        self.last_pose[rid] = pose
+        if not pose.converged or rid not in self.truth.history:
+            return
+        t_s = (pose.stamp_ns - EPOCH_NS) / 1e9
+        if self.converged_at_s[rid] is None:
+            self.converged_at_s[rid] = t_s
+        tx, ty, tth = self._truth_at(rid, t_s)
+        self.truth.track_err_m[rid].append(math.hypot(pose.x_m - tx, pose.y_m - ty))
+        self.truth.heading_err_rad[rid].append(
+            abs(math.atan2(math.sin(pose.theta_rad - tth), math.cos(pose.theta_rad - tth)))
+        )
+
+    def _on_odom(self, odom: Odometry, _key: str) -> None:
+        # Counted as the navigator counts a stall: each time a wheel starts stalling.
+        stalled = odom.left_stall or odom.right_stall
+        if stalled and not self._stalled.get(odom.robot_id, True):
+            self.stalls[odom.robot_id] += 1
+        self._stalled[odom.robot_id] = stalled
+
+    def _on_nav(self, state: NavigatorState, _key: str) -> None:
+        self.explored[state.robot_id] = state.explored_frac
+
+    def _on_coverage(self, cov: Coverage, _key: str) -> None:
+        self.samples[cov.cam_id] = cov.samples
+
+    def _on_detections(self, det: Detections, _key: str) -> None:
+        labels = self._labels.get(det.cam_id, {}).pop(det.stamp_ns, None)
+        if labels is not None:
+            self._score_pick(det.cam_id, labels, det)
 
     # ---------------------------------------------------------------------------------------- running
-    def tick(self) -> None:
-        """Advance one SIP period: physics, sensing, cameras, mapping, control."""
+    def step(self) -> None:
+        """Advance one physics step: the services' timers up to it, the robots' SIPs, the cameras' frames."""
         sim = self.sim
-        sim.step(TICK_S)
+        sim.step(sim.physics_dt_s)
         t = sim.t_s
-        for rid in self.robots:
+        now_ns = stamp_ns(t)
+        for rid in self.robot_ids:
             x, y, th = sim.true_pose(rid)
             self.truth.history[rid].append((t, x, y, th))
-            if (
-                not self.truth.path[rid]
-                or math.hypot(x - self.truth.path[rid][-1][0], y - self.truth.path[rid][-1][1]) > 0.05
-            ):
-                self.truth.path[rid].append((x, y))
-        messages: list = []
-        for rid, stack in self.robots.items():
-            for msg in stack.sense(sim):
-                messages.append(msg)
-                if not isinstance(msg, PoseEstimate):
-                    continue
-                pose = msg
-                for other in self.robots.values():
-                    other.localizer.on_other_robot_pose(pose)  # each localizer hears robot/*/pose
-                if pose.converged:
-                    tx, ty, tth = self._truth_at(rid, (pose.stamp_ns - stamp_ns(0.0)) / 1e9)
-                    self.truth.track_err_m[rid].append(math.hypot(pose.x_m - tx, pose.y_m - ty))
-                    self.truth.heading_err_rad[rid].append(
-                        abs(math.atan2(math.sin(pose.theta_rad - tth), math.cos(pose.theta_rad - tth)))
-                    )
-        latest = {
-            rid: s.last_pose
-            for rid, s in self.robots.items()
-            if s.last_pose is not None and s.last_pose.converged
-        }
-        for cid, cam in self.cameras.items():
-            if not cam.due(t):
-                continue
-            for stack in self.robots.values():
-                if stack.last_odom is not None:
-                    cam.detector.on_odometry(stack.last_odom)
-            render, det = cam.frame(sim, self.store, latest)
-            self._score_pick(cid, render.labels, det)
-            messages.append(det)
-            self._newest_det_ns = max(self._newest_det_ns, det.stamp_ns)
-        if messages:
-            self.store.ingest(messages)
-        for stack in self.robots.values():
-            stack.act(sim, t, self.store)
-        if t >= self._next["probe"]:
-            self._next["probe"] += PROBE_PERIOD_S
-            for stack in self.robots.values():
-                stack.probe_tables(self.store, sorted(self.store.tables), t)
-        if t >= self._next["refit"]:
-            self._next["refit"] += REFIT_PERIOD_S
-            self.store.flush_older_than(self._newest_det_ns - 1_000_000_000)
-            self.store.refit_due()
-        if t >= self._next["coverage"]:
-            self._next["coverage"] += COVERAGE_PERIOD_S
-            for cid in self.cameras:
+            path = self.truth.path[rid]
+            if not path or math.hypot(x - path[-1][0], y - path[-1][1]) > 0.05:
+                path.append((x, y))
+        self.hub.advance_to(now_ns)  # timers due since the last step act on the world as it is now
+        self.devices.pump_streams()
+        # A frame due within half a physics step of now shows the world as it is now; it is stamped with
+        # its own capture time and delivered at that time.
+        half_ns = int(sim.physics_dt_s * 5e8)
+        frames = []
+        for cid, fps in self.camera_fps.items():
+            while (due := EPOCH_NS + round(self._frame_index[cid] * 1e9 / fps)) <= now_ns + half_ns:
+                frames.append((due, cid))
+                self._frame_index[cid] += 1
+        renders = {}
+        for due, cid in sorted(frames):
+            render = renders.get(cid) or renders.setdefault(cid, sim.render(cid))
+            if due > now_ns:
+                self.hub.advance_to(due)
+            labels = self._labels[cid]
+            labels[due] = render.labels
+            while len(labels) > 64:  # frames the camera's rate limit or the detector passed over
+                labels.pop(next(iter(labels)))
+            self.devices.push_frame(cid, render.image_bgr, due)
+        self.hub.settle()
+        if t >= self._next_coverage_s:
+            self._next_coverage_s += COVERAGE_PERIOD_S
+            for cid in self.camera_fps:
                 self.truth.coverage[cid].append((t, self.click_errors(cid, "default")["coverage_frac"]))
 
     def run_for(self, seconds: float, progress: Progress | None = None) -> None:
-        """Tick for `seconds` of sim time."""
+        """Step for `seconds` of sim time."""
         end = self.sim.t_s + seconds
         while self.sim.t_s < end - 1e-9:
-            self.tick()
+            self.step()
             if progress:
                 progress.update(self.sim.t_s)
+
+    def close(self) -> None:
+        """Stop every service (their stop callbacks run) and remove the run's files."""
+        self.hub.close()
+        if getattr(self, "_tmp", None):
+            shutil.rmtree(self._tmp, ignore_errors=True)
 
     # ---------------------------------------------------------------------------------------- targets
     def pick_targets(
@@ -223,8 +299,7 @@ class Mission:
     ) -> list[tuple[str, tuple[float, float], tuple[float, float]]]:
         """`n` random reachable floor points some camera sees: (camera, true pixel, ground point)."""
         chosen = []
-        any_nav = next(iter(self.robots.values())).navigator
-        cams = list(self.cameras)
+        cams = list(self.camera_fps)
         tries = 0
         while len(chosen) < n and tries < 200 * max(n, 1):
             tries += 1
@@ -234,7 +309,7 @@ class Mission:
                 continue
             k = int(rng.integers(len(floor_xy)))
             xy = (float(floor_xy[k, 0]), float(floor_xy[k, 1]))
-            if not self.sim.is_free(*xy) or not any_nav.grid.is_traversable(np.array([xy]))[0]:
+            if not self.sim.is_free(*xy) or not self.grid.is_traversable(np.array([xy]))[0]:
                 continue
             chosen.append((cid, (float(floor_px[k, 0]), float(floor_px[k, 1])), xy))
         return chosen
@@ -248,11 +323,11 @@ class Mission:
         timeout_s: float,
         index: int,
     ) -> TargetResult:
-        """Click `pixel` in `cam_id` for `robot_id` and run until the goal ends or `timeout_s` passes."""
-        stack = self.robots[robot_id]
+        """Click `pixel` in `cam_id` for `robot_id` (a Target on the bus) and run until the navigator says the
+        goal ended or `timeout_s` passes."""
         sx, sy, _ = self.sim.true_pose(robot_id)
-        shortest = plan(stack.navigator.grid, (sx, sy), ground)
-        cruise = stack.model.cruise_vel_mps
+        shortest = plan(self.grid, (sx, sy), ground)
+        cruise = robot_model(next(r.model for r in self.world.robots if r.id == robot_id)).cruise_vel_mps
         shortest_s = (
             path_length_m(shortest) if shortest else math.hypot(ground[0] - sx, ground[1] - sy)
         ) / cruise
@@ -264,20 +339,21 @@ class Mission:
             source=TargetSource.CLI,
             robot_id=robot_id,
         )
-        stack.events.clear()
-        stack.target(target, self.store)
+        heard = len(self.events)
+        self.bus.put(self.bus.keys.target(cam_id), target, kind="command")
         t0 = self.sim.t_s
         outcome, reason = "timeout", f"not reached within {timeout_s:.0f} s"
-        ticks = converged = 0
+        steps = converged = 0
         travelled_m, last = 0.0, (sx, sy)
         while self.sim.t_s - t0 < timeout_s:
-            ended = [e for e in stack.events if e.target_id == target.target_id and e.kind in _FINAL]
+            ended = [e for e in self.events[heard:] if e.target_id == target.target_id and e.kind in _FINAL]
             if ended:
                 outcome, reason = _FINAL[ended[0].kind], ended[0].text
                 break
-            self.tick()
-            ticks += 1
-            converged += int(stack.last_pose is not None and stack.last_pose.converged)
+            self.step()
+            steps += 1
+            pose = self.last_pose.get(robot_id)
+            converged += int(pose is not None and pose.converged)
             here = self.sim.true_pose(robot_id)[:2]
             travelled_m += math.hypot(here[0] - last[0], here[1] - last[1])
             last = here
@@ -297,7 +373,7 @@ class Mission:
             reason=reason,
             seen_at_pixel=seen_at,
             miss_px=miss_px,
-            converged_frac=converged / ticks if ticks else 1.0,
+            converged_frac=converged / steps if steps else 1.0,
             travelled_m=travelled_m,
         )
 
@@ -319,15 +395,23 @@ class Mission:
         return px[ok], xy[ok]
 
     def click_errors(self, cam_id: str, method: str) -> dict:
-        """Ask the table for every visible floor pixel: the error of the answers and the share answered
-        (the table's batch lookup: the same answers as one `lookup` per pixel, without the provisional ones)."""
+        """Ask the mapping store for every visible floor pixel, one lookup each as a client asks: the error
+        of the answers it knows (provisional points do not count) and the share it knows."""
         px, xy = self.floor[cam_id]
-        table = self.store.tables.get(cam_id)
-        if table is None or not len(px):
-            err = np.full(len(px), math.nan)
-        else:
-            est, _ = table.pixel_to_ground_many(np.asarray(px, dtype=np.float64), method)
-            err = np.hypot(est[:, 0] - xy[:, 0], est[:, 1] - xy[:, 1])
+        key = self.bus.keys.lookup(cam_id)
+        stamp = stamp_ns(self.sim.t_s)
+        err = np.full(len(px), math.nan)
+        for i, ((u, v), (gx, gy)) in enumerate(zip(px, xy, strict=True)):
+            request = LookupRequest(
+                stamp_ns=stamp,
+                cam_id=cam_id,
+                direction="pixel_to_ground",
+                point=(float(u), float(v)),
+                method=method,
+            )
+            reply = next(iter(self.bus.get(key, request, LookupReply)), None)
+            if reply is not None and reply.known and reply.point is not None:
+                err[i] = math.hypot(reply.point[0] - gx, reply.point[1] - gy)
         known = err[np.isfinite(err)]
         return {
             "coverage_frac": float(len(known) / len(err)) if len(err) else 0.0,
@@ -336,28 +420,11 @@ class Mission:
             "errors": err,
         }
 
-    def click_errors_one_by_one(self, cam_id: str, method: str) -> np.ndarray:
-        """The same errors through one bus-shaped `lookup` per pixel (what a client sees), for checking."""
-        px, xy = self.floor[cam_id]
-        out = []
-        for (u, v), (gx, gy) in zip(px, xy, strict=True):
-            request = LookupRequest(
-                stamp_ns=stamp_ns(self.sim.t_s),
-                cam_id=cam_id,
-                direction="pixel_to_ground",
-                point=(float(u), float(v)),
-                method=method,
-            )
-            reply = self.store.lookup(request)
-            known = reply.known and reply.point is not None
-            out.append(math.hypot(reply.point[0] - gx, reply.point[1] - gy) if known else math.nan)
-        return np.asarray(out)
-
     def _truth_at(self, robot_id: str, t_s: float) -> tuple[float, float, float]:
         best = min(self.truth.history[robot_id], key=lambda h: abs(h[0] - t_s))
         return best[1], best[2], best[3]
 
-    def _score_pick(self, cam_id: str, labels: np.ndarray, det) -> None:  # noqa: ANN001 - Detections
+    def _score_pick(self, cam_id: str, labels: np.ndarray, det: Detections) -> None:
         """Did the detector pick the robot, in frames where the robot is clearly visible?"""
         # Counting only the labels asked about: a full bincount of the frame cost 20x as much.
         person = bool(np.count_nonzero(labels >= 100) >= 150)
@@ -387,6 +454,24 @@ class Mission:
             for tally in tallies:
                 tally[cam_id][0] += 1
                 tally[cam_id][1] += int(right)
+
+
+def nearest_label_pixel(
+    labels: np.ndarray, label: int, near: tuple[float, float], within_px: float | None = None
+) -> float:
+    """Distance (px) from `near` to the closest pixel carrying `label`; inf if none (or none within
+    `within_px`, which searches only the window around `near`)."""
+    u0 = v0 = 0
+    if within_px is not None:
+        r = int(math.ceil(within_px))
+        cu, cv = int(round(near[0])), int(round(near[1]))
+        u0, v0 = max(cu - r, 0), max(cv - r, 0)
+        labels = labels[v0 : max(cv + r + 1, 0), u0 : max(cu + r + 1, 0)]
+    vs, us = np.nonzero(labels == label)
+    if len(us) == 0:
+        return math.inf
+    d = float(np.min(np.hypot(us + u0 - near[0], vs + v0 - near[1])))
+    return d if within_px is None or d <= within_px else math.inf
 
 
 _FINAL = {
@@ -452,49 +537,48 @@ def run_mission(
     seed: int,
     wander_minutes: float,
     targets: int,
-    profile: str = "default",
-    camera_fps: float = 5.0,
+    profile: str | None = None,
+    camera_fps: float | None = None,
     target_timeout_s: float = 120.0,
     progress: bool = True,
     report: Path | None = None,
-    table_cache_dir: str | None = None,
 ) -> dict:
-    """Wander, then intercept `targets` targets; the metrics as a dict. The localizers' range tables are
-    read from `table_cache_dir` when there (built and written there otherwise; None = built every run)."""
+    """Wander, then intercept `targets` targets; the metrics as a dict. `profile` (the localizer's) and
+    `camera_fps` override what the manifest and the world say, and are reported."""
     wall0 = time.monotonic()
-    mission = Mission(
-        world, seed=seed, profile=profile, camera_fps=camera_fps, table_cache_dir=table_cache_dir
-    )
-    bar = Progress(wander_minutes * 60, f"{mission.world.name} seed {seed} wander", progress)
-    mission.run_for(wander_minutes * 60, bar)
-    bar.close()
-    clicks = {
-        cid: {
-            "default": mission.click_errors(cid, "default"),
-            "buckets": mission.click_errors(cid, "buckets"),
+    mission = Mission(world, seed=seed, camera_fps=camera_fps, localizer_profile=profile)
+    try:
+        bar = Progress(wander_minutes * 60, f"{mission.world.name} seed {seed} wander", progress)
+        mission.run_for(wander_minutes * 60, bar)
+        bar.close()
+        clicks = {
+            cid: {
+                "default": mission.click_errors(cid, "default"),
+                "buckets": mission.click_errors(cid, "buckets"),
+            }
+            for cid in mission.camera_fps
         }
-        for cid in mission.cameras
-    }
-    rng = np.random.default_rng(seed + 12345)
-    results: list[TargetResult] = []
-    robot_ids = list(mission.robots)
-    picked = mission.pick_targets(targets, rng)
-    for i, (cid, pixel, ground) in enumerate(picked):
-        rid = robot_ids[i % len(robot_ids)]
-        results.append(mission.intercept(rid, cid, pixel, ground, target_timeout_s, i))
+        rng = np.random.default_rng(seed + 12345)
+        results: list[TargetResult] = []
+        picked = mission.pick_targets(targets, rng)
+        for i, (cid, pixel, ground) in enumerate(picked):
+            rid = mission.robot_ids[i % len(mission.robot_ids)]
+            results.append(mission.intercept(rid, cid, pixel, ground, target_timeout_s, i))
+            if progress and sys.stderr.isatty():
+                ok = sum(r.success for r in results)
+                sys.stderr.write(
+                    f"\r{mission.world.name} seed {seed} targets {i + 1}/{len(picked)} ({ok} covered)   "
+                )
         if progress and sys.stderr.isatty():
-            ok = sum(r.success for r in results)
-            sys.stderr.write(
-                f"\r{mission.world.name} seed {seed} targets {i + 1}/{len(picked)} ({ok} covered)   "
-            )
-    if progress and sys.stderr.isatty():
-        sys.stderr.write("\n")
-    wall_s = time.monotonic() - wall0
-    out = summarize(mission, clicks, results, wall_s)
-    if report is not None:
-        write_report(mission, clicks, results, report)
-        out["report"] = str(report)
-    return out
+            sys.stderr.write("\n")
+        wall_s = time.monotonic() - wall0
+        out = summarize(mission, clicks, results, wall_s)
+        if report is not None:
+            write_report(mission, clicks, results, report)
+            out["report"] = str(report)
+        return out
+    finally:
+        mission.close()
 
 
 def summarize(mission: Mission, clicks: dict, results: list[TargetResult], wall_s: float) -> dict:
@@ -515,7 +599,7 @@ def summarize(mission: Mission, clicks: dict, results: list[TargetResult], wall_
             "click_err_buckets_m_median": c["buckets"]["click_err_m_median"],
             "click_err_buckets_m_p95": c["buckets"]["click_err_m_p95"],
             "coverage_buckets_frac": round(c["buckets"]["coverage_frac"], 4),
-            "samples": mission.store.tables[cid].samples if cid in mission.store.tables else 0,
+            "samples": mission.samples.get(cid, 0),
             "robot_pick_rate": _rate(picks),
             "robot_pick_rate_with_person": _rate(both),
             "robot_pick_rate_trained": _rate(mission.truth.picks_ready[cid]),
@@ -528,15 +612,15 @@ def summarize(mission: Mission, clicks: dict, results: list[TargetResult], wall_
             "success_frac": _frac([r.success for r in results if r.cam_id == cid]),
         }
     per_robot = {}
-    for rid, stack in mission.robots.items():
+    for rid in mission.robot_ids:
         mine = [r for r in results if r.robot_id == rid]
         per_robot[rid] = {
-            "converged_at_s": stack.converged_at_s,
+            "converged_at_s": mission.converged_at_s[rid],
             "track_err_m_median": _q(mission.truth.track_err_m[rid], 50),
             "track_err_m_p95": _q(mission.truth.track_err_m[rid], 95),
             "heading_err_deg_median": _q(np.degrees(mission.truth.heading_err_rad[rid]), 50),
-            "stall_events": stack.navigator.stall_count,
-            "explored_frac": round(stack.navigator.explored_frac(), 4),
+            "stall_events": mission.stalls[rid],
+            "explored_frac": round(mission.explored[rid], 4),
             "targets": len(mine),
             "success_frac": _frac([r.success for r in mine]),
             "outcomes": {
@@ -563,6 +647,12 @@ def summarize(mission: Mission, clicks: dict, results: list[TargetResult], wall_
         "wall_s": round(wall_s, 2),
         "sim_s": round(sim_s, 1),
         "sim_over_wall": round(sim_s / wall_s, 2) if wall_s > 0 else None,
+        "wiring": "adapters",
+        "camera_fps": dict(mission.camera_fps),
+        "services": {
+            name: {"settings_digest": digest, "overrides": mission.overrides[name]}
+            for name, digest in mission.digests.items()
+        },
         "per_camera": per_camera,
         "per_robot": per_robot,
         "target_results": [
@@ -595,7 +685,7 @@ def _frac(flags: list[bool]) -> float | None:
 def write_report(mission: Mission, clicks: dict, results: list[TargetResult], path: Path) -> None:
     """A PNG: coverage over time, click-error map per camera, robot paths and targets on the map."""
     panels = [_coverage_plot(mission)]
-    for cid in mission.cameras:
+    for cid in mission.camera_fps:
         panels.append(_error_map(mission, cid, clicks[cid]["default"]["errors"]))
     panels.append(_map_panel(mission, results))
     h = max(p.shape[0] for p in panels)
@@ -692,9 +782,14 @@ def main(argv: list[str]) -> int:
     p.add_argument("--seeds", type=int, default=1, help="number of seeds: seed, seed+1, ... (default 1)")
     p.add_argument("--wander-minutes", type=float, default=5.0, help="sim minutes of wander (default 5)")
     p.add_argument("--targets", type=int, default=30, help="targets after the wander (default 30)")
-    p.add_argument("--profile", default="default", help="localizer profile (default, paper)")
     p.add_argument(
-        "--camera-fps", type=float, default=5.0, help="frames per second each camera feeds the detector"
+        "--profile", default=None, help="localizer profile instead of the manifest's (default, paper)"
+    )
+    p.add_argument(
+        "--camera-fps",
+        type=float,
+        default=None,
+        help="frames per second each camera delivers, instead of the world's (at most the world's)",
     )
     p.add_argument("--target-timeout-s", type=float, default=120.0, help="sim seconds allowed per target")
     p.add_argument(
@@ -704,11 +799,6 @@ def main(argv: list[str]) -> int:
         help="PNG report path (default reports/mission-<world>-s<seed>.png)",
     )
     p.add_argument("--no-report", action="store_true", help="write no PNG")
-    p.add_argument(
-        "--table-cache-dir",
-        default=DEFAULT_CACHE_DIR,
-        help=f"the localizers' range tables, built once per map (default {DEFAULT_CACHE_DIR}; '' = rebuild)",
-    )
     p.add_argument(
         "--jobs",
         type=int,
@@ -747,17 +837,14 @@ def main(argv: list[str]) -> int:
             None
             if args.no_report
             else (args.report or Path("reports") / f"mission-{world_name}-s{seed}.png"),
-            args.table_cache_dir or None,
         )
         for seed in seeds
     ]
     wall0 = time.monotonic()
-    if args.jobs > 1 and args.table_cache_dir:
-        # Build (or load) the range tables once before the workers start, so they only read the cache.
-        world = load_world(args.world)
-        shared_casters(
-            world.load_prior_map(), [r.model for r in world.robots], args.profile, args.table_cache_dir
-        )
+    if args.jobs > 1:
+        # Build (or load) the localizers' range tables once before the workers start, so they only read
+        # the cache the localizer's settings name.
+        Mission(args.world, seed=seeds[0], localizer_profile=args.profile).close()
     if args.jobs <= 1:
         runs = [run_mission(*job) for job in jobs]
     else:
@@ -817,6 +904,8 @@ def aggregate(runs: list[dict]) -> dict:
             ],
             50,
         ),
+        "wiring": runs[0].get("wiring"),
+        "camera_fps": runs[0].get("camera_fps"),
         "wall_s": round(sum(r["wall_s"] for r in runs), 2),
         "sim_s": round(sum(r["sim_s"] for r in runs), 1),
         "sim_over_wall": round(sum(r["sim_s"] for r in runs) / max(sum(r["wall_s"] for r in runs), 1e-9), 2),

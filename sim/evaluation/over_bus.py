@@ -27,6 +27,7 @@ import yaml
 from schemas.messages import Event, EventKind, Target, TargetSource, TruthRobot
 from services.runtime import Bus, BusConfig
 from services.runtime.net import free_tcp_port, wait_for_port
+from sim.evaluation.deployment import mission_instances
 from sim.simulation import Simulation
 from sim.world import World, load_world
 
@@ -34,13 +35,19 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 def deployment(world: World, world_arg: str, seed: int, run_dir: Path) -> tuple[dict, str]:
-    """A manifest running `world` on free loopback ports; returns it and the router endpoint."""
+    """A manifest running `world` on free loopback ports, every service with the settings `deploy/sim.yaml`
+    gives it (`deployment.py`); returns it and the router endpoint."""
     router_port, http_port, robot_port = free_tcp_port(), free_tcp_port(), free_tcp_port()
     while robot_port + len(world.robots) > 65535:
         robot_port = free_tcp_port()
     endpoint = f"tcp/127.0.0.1:{router_port}"
-    prior = world.source_path and str(Path(world.source_path).parent / world.prior_map)
-    robots = [r.id for r in world.robots]
+    index = {spec.id: i for i, spec in enumerate(world.robots)}
+    instances = mission_instances(
+        world,
+        lambda rid: f"socket://127.0.0.1:{robot_port + index[rid]}",
+        lambda cid: f"http://127.0.0.1:{http_port}/cam/{cid}.mjpg",
+        run_dir / "samples.db",
+    )
     procs: list[dict] = [
         {"name": "router", "run": ["router", "--listen", endpoint]},
         {
@@ -48,23 +55,16 @@ def deployment(world: World, world_arg: str, seed: int, run_dir: Path) -> tuple[
             "run": ["sim", "--world", world_arg, "--seed", str(seed), "--port-base", str(robot_port),
                     "--http-port", str(http_port), "--connect", endpoint],
         },
-        {"name": "mapstore", "service": "mapstore", "id": "main", "config": {"db_path": str(run_dir / "samples.db")}},
     ]  # fmt: skip
-    for i, spec in enumerate(world.robots):
-        procs += [
-            {"name": f"bridge-{spec.id}", "service": "bridge", "id": spec.id,
-             "config": {"port": f"socket://127.0.0.1:{robot_port + i}", "model": spec.model}},
-            {"name": f"localizer-{spec.id}", "service": "localizer", "id": spec.id,
-             "config": {"map_file": prior, "model": spec.model, "seed": seed + i}},
-            {"name": f"navigator-{spec.id}", "service": "navigator", "id": spec.id,
-             "config": {"map_file": prior, "model": spec.model}},
-        ]  # fmt: skip
-    for cam in world.cameras:
-        procs += [
-            {"name": f"camera-{cam.id}", "service": "camera", "id": cam.id,
-             "config": {"source": f"http://127.0.0.1:{http_port}/cam/{cam.id}.mjpg", "max_rate_hz": 5.0}},
-            {"name": f"detector-{cam.id}", "service": "detector", "id": cam.id, "config": {"robots": robots}},
-        ]  # fmt: skip
+    procs += [
+        {
+            "name": f"{i.service}-{i.instance_id}",
+            "service": i.service,
+            "id": i.instance_id,
+            "config": i.config,
+        }
+        for i in instances
+    ]
     return {"name": f"eval-{world.name}", "bus": {"connect": [endpoint]}, "processes": procs}, endpoint
 
 
