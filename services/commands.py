@@ -24,10 +24,10 @@ BENCHES = {
     "soak": "services.deploy.soak",
 }
 EVALS = {
-    "detector": "services.detector.evaluate",
-    "localizer": "services.localizer.evaluate",
-    "mapstore": "services.mapstore.evaluate",
-    "navigator": "services.navigator.evaluate",
+    "detector": "sim.evaluation.detector",
+    "localizer": "sim.evaluation.localizer",
+    "mapstore": "sim.evaluation.mapstore",
+    "navigator": "sim.evaluation.navigator",
     "mission": "sim.evaluation.mission",
 }
 

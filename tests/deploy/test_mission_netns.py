@@ -5,7 +5,7 @@ Hosts: a camera host (camera + detector), the robot's computer (bridge + localiz
 namespace); the routers dial the server's over mutual TLS, every service as its own certificate identity,
 default-deny access control. The simulator is the physical world, in a namespace of its own: the camera host
 reads its video over a cable of its own, the robot's computer its ARCOS port over another, so cutting a
-host's LAN link cuts only the bus. The site comes from `services.deploy.simsite` (the over-bus mission's
+host's LAN link cuts only the bus. The site comes from `sim.evaluation.site` (the over-bus mission's
 processes, split over hosts).
 
 The slice: the robot localizes; the mapping store commits samples paired from the camera host's detections
@@ -30,9 +30,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from services.deploy.simsite import CAMERA_HOST, SERVER, SimNetwork, SimSite, build_sim_site, robot_host
 from services.deploy.site import LOOPBACK, endpoint
 from services.mapstore.storage import SampleStore
+from sim.evaluation.site import CAMERA_HOST, SERVER, SimNetwork, SimSite, build_sim_site, robot_host
 from sim.simulation import Simulation
 from sim.world import load_world
 from tests.deploy.netns import TAG, Lines, Namespaces, namespaces_forbidden, service_pid

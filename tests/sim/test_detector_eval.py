@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-evaluate = pytest.importorskip(
-    "services.detector.evaluate", reason="SIMULATOR CAMERA MISSING (sim/camera.py)"
-)
+from sim.evaluation import detector as evaluate
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ import subprocess
 import numpy as np
 
 from services.navigator.core import NavigatorConfig
-from services.navigator.evaluate import LockstepRun
+from sim.evaluation.navigator import LockstepRun
 from tests.support import REPO, intercept_argv
 
 BOX = (1.75, 2.15)  # the middle of the paper world's box, which its prior map lacks

@@ -68,7 +68,7 @@ def run(
     from services.localizer.particle_filter import profile_config
     from services.localizer.raycast import DEFAULT_CACHE_DIR
     from services.navigator.core import NavigatorConfig
-    from services.navigator.evaluate import DT_S, LockstepRun
+    from sim.evaluation.navigator import DT_S, LockstepRun
 
     t_wall = time.perf_counter()
     run_ = LockstepRun(world, seed, replace(NavigatorConfig(), wander="explore"))

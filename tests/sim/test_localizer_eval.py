@@ -1,14 +1,13 @@
-"""The evaluation on the real lockstep simulator (a short episode) and the bench's measuring function."""
+"""`intercept eval localizer`: a short episode on the real lockstep simulator, the CLI's figures, the wander."""
 
 from __future__ import annotations
 
 import json
-import math
 
 import numpy as np
 
-from services.localizer import bench, evaluate
 from services.localizer.particle_filter import profile_config
+from sim.evaluation import localizer as evaluate
 
 
 def test_evaluation_episode_runs_on_the_simulator_and_records_errors_against_ground_truth(tmp_path):
@@ -46,11 +45,6 @@ def test_wander_turns_in_place_away_from_an_obstacle_ahead_and_keeps_its_turn_di
     for _ in range(20):
         v, w = evaluate.wander_command(open_ahead, rng, state)
     assert v > 0.2 and abs(w) < 0.5
-
-
-def test_bench_measures_positive_update_rates_per_wall_and_cpu_second(tmp_path):
-    wall, cpu = bench.updates_per_s("paper", "exact", 200, 5, 1, str(tmp_path))
-    assert wall > 0 and cpu > 0 and math.isfinite(wall)
 
 
 def test_override_values_parse_as_json_else_stay_strings():

@@ -14,7 +14,7 @@ uses), `wrong_confident_when_person_frac` confident sightings on anything else. 
 the robot's region merged with the person's; the robot standing still; another blob; plus right but
 low-confidence frames (`right_low_confidence`, not a miss of the pick rate).
 
-    python -m services.detector.evaluate [--json] [--seconds 30] [--predict] [--no-long]
+    python -m sim.evaluation.detector [--json] [--seconds 30] [--predict] [--no-long]
 """
 
 from __future__ import annotations
