@@ -14,14 +14,14 @@ from pathlib import Path
 #: `intercept bench <part>` and `intercept eval <part>`: the module whose `main(argv) -> int` runs it.
 BENCHES = {
     "bus": "services.runtime.bench",
-    "sim": "sim.bench",
+    "sim": "sim.bench.simulator",
     "bridge": "services.bridge.bench",
     "detector": "services.detector.bench",
     "localizer": "services.localizer.bench",
-    "mapstore": "services.mapstore.bench",
+    "mapstore": "sim.bench.mapstore",
     "recorder": "services.recorder.bench",
     "console": "services.console.bench",
-    "soak": "services.deploy.soak",
+    "soak": "sim.bench.soak",
 }
 EVALS = {
     "detector": "sim.evaluation.detector",

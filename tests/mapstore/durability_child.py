@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import sys
 
-from services.mapstore import synthetic
 from services.mapstore.core import MapStore
 from services.mapstore.storage import SampleStore
+from sim import mapstore_synthetic as synthetic
 
 
 def main() -> int:

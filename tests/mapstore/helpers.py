@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-from services.mapstore import synthetic
 from services.mapstore.core import CoreConfig, MapStore
 from services.mapstore.storage import SampleStore
+from sim import mapstore_synthetic as synthetic
 from sim.world import CameraSpec
 
 

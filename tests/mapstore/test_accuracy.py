@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from schemas.messages import LookupRequest
-from services.mapstore import synthetic
 from services.mapstore.direction import Footprint
+from sim import mapstore_synthetic as synthetic
 from tests.mapstore.helpers import click_errors, fed_store
 
 

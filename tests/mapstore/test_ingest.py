@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from schemas.messages import Detections, Odometry, PoseEstimate, RobotSighting
-from services.mapstore import synthetic
 from services.mapstore.core import CoreConfig, MapStore
 from services.mapstore.ingest import IngestConfig
 from services.mapstore.storage import SampleStore
+from sim import mapstore_synthetic as synthetic
 
 MS = 1_000_000
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from schemas.messages import LookupRequest
-from services.mapstore import synthetic
+from sim import mapstore_synthetic as synthetic
 from tests.mapstore.helpers import fed_store
 
 STRIP = (0.5, 7.5, 2.9, 3.1)  # the robot only ever drove along one line: no fitted table, no n̂

@@ -5,10 +5,10 @@ from __future__ import annotations
 import gc
 import tracemalloc
 
-from services.mapstore import synthetic
 from services.mapstore.core import CoreConfig, MapStore
 from services.mapstore.storage import SampleStore
 from services.mapstore.table import TableConfig
+from sim import mapstore_synthetic as synthetic
 
 
 def _feed_laps(ms: MapStore, cam, laps: range) -> None:

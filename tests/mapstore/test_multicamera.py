@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from services.mapstore import synthetic
 from services.mapstore.core import MapStore, fuse_answers
 from services.mapstore.storage import SampleStore
 from services.mapstore.table import Answer
+from sim import mapstore_synthetic as synthetic
 
 
 @pytest.fixture(scope="module")

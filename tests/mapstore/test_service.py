@@ -8,8 +8,8 @@ import time
 import numpy as np
 
 from schemas.messages import CorrespondenceSample, Coverage, Detections, Health, LookupReply, LookupRequest
-from services.mapstore import synthetic
 from services.mapstore.storage import SampleStore
+from sim import mapstore_synthetic as synthetic
 from tests.support import Inbox, wait_for
 
 

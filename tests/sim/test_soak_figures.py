@@ -1,17 +1,9 @@
-"""The soak benchmark's figures from what it hears (`intercept bench soak` itself runs minutes: not in CI), and
-the launcher's processes as /proc shows them."""
+"""The soak benchmark's figures from what it hears (`intercept bench soak` itself runs minutes: not in CI)."""
 
 from __future__ import annotations
 
-import os
-import signal
-import subprocess
-import sys
-import time
-
 from schemas.messages import Health
-from services.deploy.procs import launched, process_name, usage
-from services.deploy.soak import (
+from sim.bench.soak import (
     Watch,
     camera_figures,
     health_drops,
@@ -82,29 +74,6 @@ def test_soak_world_has_four_cameras_at_15_fps_and_two_robots(tmp_path) -> None:
     ]
     assert [r.id for r in world.robots] == ["r1", "r2"]
     assert world.load_prior_map().bounds() == load_world("office").load_prior_map().bounds()
-
-
-def test_a_launchers_children_are_named_and_measured() -> None:
-    assert (
-        process_name(["py", "-m", "services.cli", "service", "detector", "--id", "cam2"]) == "detector-cam2"
-    )
-    assert process_name(["py", "-m", "services.cli", "router", "--config", "r.json5"]) == "router"
-    code = "import subprocess, sys, time; subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(30)']); time.sleep(30)"
-    parent = subprocess.Popen([sys.executable, "-c", code])
-    try:
-        deadline = time.monotonic() + 10
-        while not launched(parent.pid) and time.monotonic() < deadline:
-            time.sleep(0.05)
-        children = launched(parent.pid)
-        assert len(children) == 1
-        rss_mb, cpu_s = usage(next(iter(children.values())))
-        assert 1 < rss_mb < 500 and cpu_s >= 0
-    finally:
-        for pid in launched(parent.pid).values():
-            os.kill(pid, signal.SIGKILL)
-        parent.kill()
-        parent.wait(timeout=5)
-    assert usage(parent.pid) is None
 
 
 def test_memory_figures_follow_each_process_and_flag_a_restart() -> None:

@@ -21,9 +21,9 @@ import numpy as np
 import yaml
 
 from schemas.messages import LookupReply, LookupRequest
-from services.mapstore import synthetic
 from services.mapstore.core import MapStore
 from services.mapstore.storage import SampleStore
+from sim import mapstore_synthetic as synthetic
 
 
 def _ingest_rate(path: Path, msgs: list, batch: int, synchronous: str) -> tuple[float, MapStore]:
