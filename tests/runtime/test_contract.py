@@ -174,9 +174,9 @@ def test_only_the_keys_module_writes_key_strings() -> None:
 
 
 def test_no_service_reads_simulator_ground_truth() -> None:
-    """A service's adapter (and all it imports) never loads the simulator or touches truth keys. Exceptions:
-    the evaluation harnesses (`evaluate.py`, `bench.py`) drive the simulator, and the recorder stores and
-    replays every key, truth included, without acting on any."""
+    """A service's adapter (and all it imports) never loads the simulator or touches truth keys. The exception:
+    the recorder stores and replays every key, truth included, without acting on any. (The evaluations that
+    read truth live under `sim/`.)"""
     adapters = sorted((REPO / "services").glob("*/adapter.py"))
     code = (
         "import importlib, sys\n"
@@ -192,7 +192,7 @@ def test_no_service_reads_simulator_ground_truth() -> None:
     assert out.stdout.strip() == "[]", f"adapters that load the simulator: {out.stdout}"
     offenders = []
     for path in _python_files("services"):
-        if path.name in ("evaluate.py", "bench.py") or path.parent.name == "recorder":
+        if path.parent.name == "recorder":
             continue
         if re.search(r"\.truth\w*\(", path.read_text()):  # keys.truth(...), keys.truth_mask(...), ...
             offenders.append(str(path.relative_to(REPO)))
