@@ -139,6 +139,11 @@ ROLES: dict[str, Callable[[Keys, str], _Uses]] = {
 }
 
 
+def router_identity(host: str) -> str:
+    """The identity (certificate common name) of the router on `host` (a name, e.g. `server`)."""
+    return f"{ROUTER_ROLE}-{host}"
+
+
 def split_identity(identity: str) -> tuple[str, str]:
     """`navigator-r1` → (`navigator`, `r1`); raises ValueError for an unknown role."""
     role, sep, instance = identity.partition("-")

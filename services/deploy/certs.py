@@ -22,9 +22,10 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
+from services.deploy.acl import router_identity
+
 CA_FILE = "ca.crt"
 CA_KEY_FILE = "ca.key"
-ROUTER_PREFIX = "router-"
 DEFAULT_DAYS = 825
 
 
@@ -45,11 +46,6 @@ def cert_path(out_dir: Path, identity: str) -> Path:
 def key_path(out_dir: Path, identity: str) -> Path:
     """Where `identity`'s private key lives in a certificate directory."""
     return Path(out_dir) / f"{identity}.key"
-
-
-def router_identity(host: str) -> str:
-    """The identity (certificate common name) of the router on `host` (a name, e.g. `server`)."""
-    return ROUTER_PREFIX + host
 
 
 def _new_key() -> ec.EllipticCurvePrivateKey:

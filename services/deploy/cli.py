@@ -6,7 +6,6 @@ import argparse
 import sys
 from pathlib import Path
 
-from services.deploy.certs import make_certs, parse_router
 from services.deploy.site import (
     LOOPBACK,
     load_site,
@@ -79,6 +78,8 @@ def main(argv: list[str]) -> int:
 
 
 def _certs(args: argparse.Namespace) -> int:
+    from services.deploy.certs import make_certs, parse_router  # cryptography: the `certs` extra
+
     identities = list(args.identities)
     routers: dict[str, list[str]] = {}
     ca_name = args.ca_name

@@ -24,8 +24,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field
 
 from schemas.keys import DEFAULT_PREFIX, Keys
-from services.deploy.acl import access_control, split_identity
-from services.deploy.certs import router_identity
+from services.deploy.acl import access_control, router_identity, split_identity
 from services.runtime.launcher import load_manifest
 from services.runtime.security import TlsFiles
 
