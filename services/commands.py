@@ -31,6 +31,22 @@ EVALS = {
     "mission": "sim.evaluation.mission",
 }
 
+#: What the optional extras of pyproject.toml install: top-level module -> the extra. The base install runs the
+#: bridge, camera, detector, localizer, mapping store, navigator, router and the rest of this CLI.
+EXTRA_OF_MODULE = {
+    "starlette": "console",
+    "uvicorn": "console",
+    "mcap": "recorder",
+    "zstandard": "recorder",
+    "lz4": "recorder",
+    "cryptography": "certs",
+}
+
+
+def missing_extra(exc: ModuleNotFoundError) -> str | None:
+    """The extra that installs the module `exc` could not find, or None when it is no optional dependency."""
+    return EXTRA_OF_MODULE.get((exc.name or "").partition(".")[0])
+
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
@@ -106,7 +122,33 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def run_cli(argv: list[str]) -> int:
-    """Parse `argv` and run the chosen sub-command."""
+    """Parse `argv` and run the chosen sub-command. A command that needs an extra that is not installed says
+    which, in one line, and returns 2."""
+    try:
+        return _run(argv)
+    except ModuleNotFoundError as exc:
+        extra = missing_extra(exc)
+        if extra is None:
+            raise
+        print(
+            f"intercept {_command_words(argv)}: needs the {extra!r} extra ({exc.name} is not installed): "
+            f"pip install 'intercept[{extra}]'",
+            file=sys.stderr,
+        )
+        return 2
+
+
+def _command_words(argv: list[str]) -> str:
+    """The command `argv` names, for messages: `service console`, `record`, `deploy certs`."""
+    rest = list(argv)
+    while rest and rest[0].startswith("-"):  # the global options
+        rest = rest[2:] if rest[0] == "--log-level" else rest[1:]
+    if len(rest) >= 2 and rest[0] in ("service", "bench", "eval", "deploy") and not rest[1].startswith("-"):
+        return " ".join(rest[:2])
+    return " ".join(rest[:1])
+
+
+def _run(argv: list[str]) -> int:
     from services.runtime.bus import BusError
     from services.runtime.service import configure_logging
 
