@@ -8,6 +8,8 @@ COPY schemas schemas
 COPY services services
 COPY sim sim
 COPY deploy deploy
-RUN pip install --no-cache-dir . && mkdir -p /var/lib/intercept && chown intercept /var/lib/intercept
+# One image for every host of the example site: the base install plus the server's console and recorder
+# (a camera host or a robot computer needs only `pip install .`; see pyproject.toml's extras).
+RUN pip install --no-cache-dir '.[console,recorder]' && mkdir -p /var/lib/intercept && chown intercept /var/lib/intercept
 USER intercept
 ENTRYPOINT ["intercept"]
