@@ -38,7 +38,9 @@ def test_the_mission_runs_each_service_with_the_settings_intercept_service_compu
     assert set(services) == set(by_name) - {"console/main"}
     for name, run in services.items():
         # The paper world is the manifest's own: only the mapping store's database is the run's own.
-        assert run["overrides"] == ({"db_path": run["overrides"].get("db_path")} if name == "mapstore/main" else {})
+        assert run["overrides"] == (
+            {"db_path": run["overrides"].get("db_path")} if name == "mapstore/main" else {}
+        )
         service, instance = name.split("/")
         config = tmp_path / f"{service}-{instance}.yaml"
         config.write_text(yaml.safe_dump({**by_name[name].get("config", {}), **run["overrides"]}))
