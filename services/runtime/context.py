@@ -78,6 +78,8 @@ class ServiceContext:
         self._timers: list[tuple[float, int, float, Callable[[], None]]] = []
         self._timer_ids = itertools.count()
         self._stop_callbacks: list[Callable[[], None]] = []
+        self._stop_work: list[tuple[Callable[[], None], Callable[[], bool], float]] = []
+        self._stop_work_since: float | None = None
         self._requests: ThreadPoolExecutor | None = None
         self._log_windows: dict[tuple[str, str], list[float]] = {}
         self._counter_lock = threading.Lock()
@@ -257,6 +259,13 @@ class ServiceContext:
         """Run `fn()` when the service stops (in reverse order of registration)."""
         self._stop_callbacks.append(fn)
 
+    def before_stop(self, begin: Callable[[], None], done: Callable[[], bool], max_s: float = 1.0) -> None:
+        """Work that takes time when the service is asked to stop (a robot's clean disconnect): `begin()` runs
+        on the worker thread, which goes on running handlers and timers until `done()` is true or `max_s`
+        have passed on this context's clock; then the stop callbacks run. `shutdown()` without the worker
+        loop (lockstep) runs `begin()` and goes straight on."""
+        self._stop_work.append((begin, done, max_s))
+
     def now_ns(self) -> int:
         """Time of day in ns from this context's clock, for stamping at receipt (adapters only; cores use
         message stamps)."""
@@ -311,7 +320,7 @@ class ServiceContext:
     def spin(self) -> None:
         """Run handlers and timers on this thread until `stop()` (or SIGINT/SIGTERM via `run_service`)."""
         try:
-            while not self.stopping.is_set():
+            while not self._stopped():
                 timeout = 0.2
                 if self._timers:
                     timeout = min(timeout, max(0.0, self._timers[0][0] - self.clock.monotonic_s()))
@@ -328,6 +337,26 @@ class ServiceContext:
     def stop(self) -> None:
         """Ask the worker loop to finish (safe from any thread or signal handler)."""
         self.stopping.set()
+
+    def _stopped(self) -> bool:
+        """Whether the worker loop is done: a stop was asked and the `before_stop` work is over."""
+        if not self.stopping.is_set():
+            return False
+        if not self._stop_work:
+            return True
+        now = self.clock.monotonic_s()
+        if self._stop_work_since is None:
+            self._begin_stop_work(now)
+        assert self._stop_work_since is not None
+        if now - self._stop_work_since >= max(max_s for _, _, max_s in self._stop_work):
+            return True
+        return all(self._run(done) for _, done, _ in self._stop_work)
+
+    def _begin_stop_work(self, now: float) -> None:
+        if self._stop_work_since is None:
+            self._stop_work_since = now
+            for begin, _, _ in self._stop_work:
+                self._run(begin)
 
     def run_pending(self) -> int:
         """Run every queued item now, including those queued meanwhile; how many ran (lockstep driving)."""
@@ -388,6 +417,7 @@ class ServiceContext:
     def shutdown(self) -> None:
         """Run the stop callbacks (newest first), end pending queries and close the bus."""
         self.stopping.set()
+        self._begin_stop_work(self.clock.monotonic_s())
         for fn in reversed(self._stop_callbacks):
             self._run(fn)
         self._stop_callbacks.clear()
