@@ -2,13 +2,18 @@
 
 Publishes Odometry on `robot/<id>/odom` and Sonar on `robot/<id>/sonar` from each SIP, stamped at receipt;
 drives the robot from `robot/<id>/cmd_vel`, stops it when commands stop, obeys `robot/<id>/estop` and
-`robot/all/estop`; raises ROBOT_FAULT / ROBOT_OK / ESTOP events. The serial/TCP link runs on its own thread
-(link.py) and hands everything to the worker thread, where the pure core (core.py) decides.
+`robot/all/estop`; raises ROBOT_FAULT / ROBOT_OK / ESTOP events.
+
+Everything runs on the service's worker thread. The byte stream comes from `ctx.devices` (a pyserial port
+live); its bytes, the control tick and the bus inputs drive the sans-IO link (link.py), whose actions this
+module performs, and the pure core (core.py) decides what to publish and send. Time comes only from the
+context: receipt stamps of the bytes, `ctx.now_ns()` at a tick.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import Literal
 
 from pydantic import Field
@@ -16,9 +21,23 @@ from pydantic import Field
 from schemas.messages import EStop, EventKind, Odometry, Sonar, VelocityCommand
 from schemas.robot_model import robot_model
 from services.bridge import arcos, core
-from services.bridge.link import ArcosLink, Handshake, LinkSupervisor
+from services.bridge.actions import (
+    Action,
+    Close,
+    Connected,
+    ConnectFailed,
+    Handshake,
+    Lost,
+    Note,
+    Open,
+    Packets,
+    SetBaud,
+    Write,
+)
+from services.bridge.link import ArcosLink
 from services.bridge.sip import SipDecoder, SipError, parse_config
 from services.runtime import ServiceContext, ServiceSettings
+from services.runtime.devices import ByteStream, DeviceError, is_serial_device
 
 SERVICE = "bridge"
 
@@ -79,18 +98,103 @@ class Bridge:
         self.enable_pending = False
         self.awaiting_first_sip = False
         self.connect_text = ""
-        self.link = LinkSupervisor(
-            self._make_link,
-            on_connected=lambda hs: ctx.call_soon(lambda: self.on_connected(hs)),
-            on_packets=lambda p, t, d: ctx.call_soon(lambda: self.on_packets(p, t, d)),
-            on_lost=lambda reason: ctx.call_soon(lambda: self.on_lost(reason)),
-            on_connect_failed=lambda reason: ctx.call_soon(lambda: self.on_connect_failed(reason)),
-            backoff_s=(settings.backoff_initial_s, settings.backoff_max_s),
+        self.link = ArcosLink(
+            settings.port,
+            serial=is_serial_device(settings.port),
+            baud=settings.baud,
+            switch_baud=settings.switch_baud,
+            config_timeout_s=settings.config_timeout_s,
+            backoff_initial_s=settings.backoff_initial_s,
+            backoff_max_s=settings.backoff_max_s,
         )
+        self.stream: ByteStream | None = None
+        self._stream_id = 0  # which stream a callback belongs to: a closed stream's late bytes are ignored
+        self._actions: deque[Action] = deque()
+        self._performing = False
+        self._stopping = False
 
-    def _make_link(self) -> ArcosLink:
-        s = self.settings
-        return ArcosLink(s.port, baud=s.baud, switch_baud=s.switch_baud, config_timeout_s=s.config_timeout_s)
+    # ------------------------------------------------------------------ the link's actions
+    def perform(self, actions: list[Action]) -> None:
+        """Carry out the link's actions in order. Actions that arise meanwhile (bytes a write brought back
+        at once, a failed write) queue behind those already asked for."""
+        self._actions.extend(actions)
+        if self._performing:
+            return
+        self._performing = True
+        try:
+            while self._actions:
+                self._perform(self._actions.popleft())
+        finally:
+            self._performing = False
+
+    def _perform(self, action: Action) -> None:
+        if isinstance(action, Write):
+            if self.stream is None:
+                return
+            try:
+                self.stream.write(action.data)
+            except DeviceError as exc:
+                self._stream_broke(str(exc))
+        elif isinstance(action, Packets):
+            self.on_packets(action.packets, action.received_ns, action.drops)
+        elif isinstance(action, Open):
+            self._open(action)
+        elif isinstance(action, SetBaud):
+            if self.stream is None:
+                return
+            try:
+                self.stream.set_baud(action.baud)
+            except (DeviceError, OSError) as exc:
+                self._stream_broke(f"cannot set {action.baud} baud: {exc}")
+        elif isinstance(action, Close):
+            self._close_stream()
+        elif isinstance(action, Connected):
+            self.on_connected(action.handshake)
+        elif isinstance(action, Lost):
+            self.on_lost(action.reason)
+        elif isinstance(action, ConnectFailed):
+            self.on_connect_failed(action.reason)
+        elif isinstance(action, Note):
+            (self.ctx.log.warning if action.level == "warning" else self.ctx.log.info)("%s", action.text)
+
+    def _open(self, action: Open) -> None:
+        self._stream_id += 1
+        sid = self._stream_id
+        try:
+            self.stream = self.ctx.devices.open_stream(
+                action.url,
+                action.baud,
+                lambda data, received_ns: self._on_data(sid, data, received_ns),
+                lambda reason: self._on_closed(sid, reason),
+            )
+        except DeviceError as exc:
+            self.perform(self.link.open_failed(str(exc), self.ctx.now_ns()))
+            return
+        self.perform(self.link.opened(self.ctx.now_ns()))
+
+    def _close_stream(self) -> None:
+        stream, self.stream = self.stream, None
+        self._stream_id += 1
+        if stream is not None:
+            stream.close()
+
+    def _stream_broke(self, reason: str) -> None:
+        # What was asked for the broken stream goes nowhere; the outcomes already decided still count.
+        kept = [a for a in self._actions if not isinstance(a, Write | SetBaud)]
+        self._actions.clear()
+        self._actions.extend(kept)
+        self._close_stream()
+        self.perform(self.link.stream_failed(reason, self.ctx.now_ns()))
+
+    def _on_data(self, sid: int, data: bytes, received_ns: int) -> None:
+        if sid == self._stream_id:
+            self.perform(self.link.feed(data, received_ns))
+
+    def _on_closed(self, sid: int, reason: str) -> None:
+        if sid == self._stream_id:
+            self.stream = None
+            self._stream_id += 1
+            self.perform(self.link.stream_failed(reason, self.ctx.now_ns()))
 
     # ------------------------------------------------------------------ link events
     def on_connected(self, hs: Handshake) -> None:
@@ -170,15 +274,14 @@ class Bridge:
                 robot_id=self.robot_id,
             )
 
-    def on_lost(self, reason: str) -> None:
-        """The link thread lost the robot (it is already reconnecting)."""
-        self.declare_lost(reason, tell_link=False)
+    def declare_lost(self, reason: str) -> None:
+        """Give the link up (it closes cleanly and reconnects); `on_lost` follows."""
+        self.connected = False  # from now on, packets already on their way are stale
+        self.perform(self.link.drop(reason, self.ctx.now_ns()))
 
-    def declare_lost(self, reason: str, tell_link: bool = True) -> None:
-        """Stop publishing, raise a fault (once per outage) and have the link reconnect."""
+    def on_lost(self, reason: str) -> None:
+        """The link is lost (it reconnects): stop publishing, raise a fault once per outage."""
         self.connected = False
-        if tell_link:
-            self.link.drop(reason)
         if not self.fault_raised:
             self.fault_raised = True
             text = f"lost robot on {self.source}: {reason}; reconnecting"[:1000]
@@ -222,8 +325,9 @@ class Bridge:
 
     # ------------------------------------------------------------------ control
     def tick(self) -> None:
-        """The control tick: link watch, then the packets the schedule says to send."""
+        """The control tick: the link's timers, the link watch, then the packets the schedule says to send."""
         now = self.ctx.now_ns()
+        self.perform(self.link.poll(now))
         if not self.connected:
             return
         if self.watch.lost(now):
@@ -234,22 +338,33 @@ class Bridge:
             packets.insert(0, arcos.com_int(arcos.ENABLE, 1))
             self.enable_pending = False
         if packets:
-            self.link.send(packets)
+            self.perform(self.link.send(packets))
+
+    def begin_stop(self) -> None:
+        """The service is asked to stop: zero velocity, then the link's clean close (ENABLE 0, 0.1 s,
+        CLOSE 1, 0.1 s), whose steps the control tick carries on; no reconnect."""
+        if self._stopping:
+            return
+        self._stopping = True
+        self.connected = False
+        if self.link.connected:
+            self.perform(self.link.send([arcos.com_int(arcos.VEL, 0), arcos.com_int(arcos.RVEL, 0)]))
+        self.perform(self.link.stop(self.ctx.now_ns()))
 
     def stop(self) -> None:
-        """Service stopping: zero velocity, then ENABLE 0 + CLOSE via the link's clean close."""
-        if self.connected:
-            self.link.send([arcos.com_int(arcos.VEL, 0), arcos.com_int(arcos.RVEL, 0)])
-        self.link.stop()
+        """The service stops now: what is left of the clean close goes out at once."""
+        self.begin_stop()
+        self.perform(self.link.finish(self.ctx.now_ns()))
 
 
 def start(ctx: ServiceContext, settings: Settings) -> None:
-    """Wire the bridge: subscriptions, the control timer, the link thread."""
+    """Wire the bridge: subscriptions, the control timer, the clean close on stop; connect at once."""
     bridge = Bridge(ctx, settings)
     ctx.subscribe(ctx.keys.cmd_vel(bridge.robot_id), VelocityCommand, bridge.on_cmd_vel)
     for key in ctx.keys.estop_listen(bridge.robot_id):
         ctx.subscribe(key, EStop, bridge.on_estop)
     ctx.every(settings.control_period_s, bridge.tick)
+    ctx.before_stop(bridge.begin_stop, lambda: bridge.link.stopped, max_s=1.0)
     ctx.on_stop(bridge.stop)
     ctx.log.info("bridge for robot %s (%s) on %s", bridge.robot_id, bridge.model.name, settings.port)
-    bridge.link.start()
+    bridge.perform(bridge.link.poll(ctx.now_ns()))

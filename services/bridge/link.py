@@ -1,333 +1,230 @@
-"""The connection to one robot over pyserial: handshake, reading packets, sending commands, reconnecting.
+"""One robot's ARCOS link as a state machine without I/O: open, handshake, packets, clean close, reconnect.
 
-`serial.serial_for_url(url)` means the same code drives a serial device (`/dev/ttyUSB0`, 9600 baud, then
-HOSTBAUD to a faster rate when CONFIG allows, as ARIA does) and a TCP simulator (`socket://127.0.0.1:8101`).
-Facts: shared/reference/arcos-protocol.md §4 (handshake), §6 (timing), §7 (CONFIG).
+The driver (the bridge's adapter, or a test) owns the byte stream and the time. It tells the link what
+happened — bytes received (`feed`), time passing (`poll`), the stream opened or not (`opened`,
+`open_failed`), the stream broke (`stream_failed`), the driver gives the link up (`drop`) or the service
+stops (`stop`, `finish`) — and each call returns the actions (actions.py) to perform, in order. Time comes
+only from the `now_ns` arguments, so the link runs the same on the wall clock and on a simulator's.
+
+Lifecycle: waiting → (`Open`) opening → handshake (handshake.py) → connected → closing → waiting, with
+backoff between attempts: `backoff_initial_s` after a lost link, doubling up to `backoff_max_s` while
+attempts fail. Giving up a link that still works (`drop`, `stop`) closes it cleanly, as ARIA disconnects:
+ENABLE 0, 0.1 s, CLOSE 1, 0.1 s, close. A broken stream is only closed.
 """
 
 from __future__ import annotations
 
-import contextlib
-import logging
-import select
-import threading
-import time
-from collections.abc import Callable
-from dataclasses import dataclass
-
-import serial
-
 from services.bridge import arcos
-from services.bridge.sip import RobotConfig, SipError, parse_config, parse_sync2
+from services.bridge.actions import Action, Close, ConnectFailed, Lost, Open, Packets, SetBaud, Write
+from services.bridge.handshake import NS, Discard, Handshaker
 
-log = logging.getLogger("intercept.bridge.link")
-
-
-class LinkError(Exception):
-    """The robot could not be reached or did not complete the handshake."""
-
-
-@dataclass(frozen=True)
-class Handshake:
-    """What the robot said about itself while connecting."""
-
-    name: str
-    robot_class: str
-    subclass: str
-    config: RobotConfig | None
-    baud: int | None
-
-
-def is_serial_device(url: str) -> bool:
-    """True for a local serial device path (baud rates apply), False for a URL such as `socket://...`."""
-    return "://" not in url
+CLOSE_STEP_S = 0.1  # ENABLE 0 -> CLOSE 1 -> closing the stream (ARIA's disconnect)
 
 
 class ArcosLink:
-    """One open connection to a robot. Not thread-safe except `send` (which holds a lock)."""
+    """The link to one robot. Every method runs on the driver's one thread; none blocks or reads a clock."""
 
     def __init__(
         self,
         url: str,
         *,
+        serial: bool,
         baud: int = 9600,
         switch_baud: int | None = 38400,
-        sync_timeout_s: float = 1.0,
         config_timeout_s: float = 1.0,
-        handshake_timeout_s: float = 10.0,
-        clock_ns: Callable[[], int] = time.time_ns,
+        backoff_initial_s: float = 0.5,
+        backoff_max_s: float = 5.0,
     ) -> None:
         self.url = url
+        self.serial = serial
         self.baud = baud
         self.switch_baud = switch_baud
-        self.sync_timeout_s = sync_timeout_s
         self.config_timeout_s = config_timeout_s
-        self.handshake_timeout_s = handshake_timeout_s
-        self.clock_ns = clock_ns
+        self.backoff_initial_ns = round(backoff_initial_s * NS)
+        self.backoff_max_ns = round(backoff_max_s * NS)
+        self.state = "waiting"  # waiting, opening, handshake, connected, closing, stopped
         self.parser = arcos.PacketParser()
-        self.port: serial.SerialBase | None = None
-        self._send_lock = threading.Lock()
-        self._backlog: list[arcos.Packet] = []
-
-    # ------------------------------------------------------------------ low level
-    def send(self, packet: bytes) -> None:
-        """Write one packet; raises `serial.SerialException` / `OSError` if the link is broken."""
-        port = self.port
-        if port is None:
-            raise serial.SerialException("link is not open")
-        with self._send_lock:
-            port.write(packet)
-
-    def read_packets(self, timeout_s: float) -> tuple[list[arcos.Packet], int]:
-        """Wait up to `timeout_s` for bytes; return the complete packets and their receipt time (ns)."""
-        if self._backlog:
-            out, self._backlog = self._backlog, []
-            return out, self.clock_ns()
-        port = self.port
-        if port is None:
-            raise serial.SerialException("link is not open")
-        ready, _, _ = select.select([port.fileno()], [], [], timeout_s)
-        now = self.clock_ns()
-        data = port.read(4096) if ready else b""
-        if ready and not data and not is_serial_device(self.url):
-            raise serial.SerialException("connection closed by the robot")
-        return self.parser.feed(data, now), now
-
-    def _wait_packet(self, timeout_s: float, want: Callable[[arcos.Packet], bool]) -> arcos.Packet | None:
-        deadline = time.monotonic() + timeout_s
-        while True:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                return None
-            packets, _ = self.read_packets(min(left, 0.05))
-            for i, p in enumerate(packets):
-                if want(p):
-                    self._backlog = packets[i + 1 :] + self._backlog
-                    return p
-
-    # ------------------------------------------------------------------ connect / disconnect
-    def open(self) -> Handshake:
-        """Open the port and run the handshake: SYNC0/1/2, OPEN, CONFIG, [HOSTBAUD], ENABLE 1, SONAR 1."""
-        try:
-            self.port = serial.serial_for_url(self.url, baudrate=self.baud, timeout=0, write_timeout=2.0)
-        except (serial.SerialException, OSError, ValueError) as exc:
-            raise LinkError(f"cannot open {self.url}: {exc}") from exc
-        try:
-            return self._handshake()
-        except (serial.SerialException, OSError) as exc:
-            self.close(clean=False)
-            raise LinkError(f"{self.url}: link failed during handshake: {exc}") from exc
-        except LinkError:
-            self.close(clean=False)
-            raise
-
-    def _handshake(self) -> Handshake:
-        assert self.port is not None
-        self.port.reset_input_buffer()
-        self.parser.reset()
-        deadline = time.monotonic() + self.handshake_timeout_s
-        state, misses = 0, 0
-        ident: tuple[str, str, str] | None = None
-        while state < 3:
-            if time.monotonic() > deadline or misses > 10:
-                raise LinkError(f"{self.url}: no handshake after {misses} missed replies")
-            self.send(arcos.com(state))
-            reply = self._wait_packet(self.sync_timeout_s, lambda p: True)
-            if reply is None:
-                misses += 1
-                state = 0
-            elif reply.ptype in arcos.SIP_TYPES:
-                # Already open (a previous client vanished): close it and start over, as ARIA does.
-                self.send(arcos.com_int(arcos.CLOSE, 1))
-                time.sleep(0.2)
-                self.port.reset_input_buffer()
-                self.parser.reset()
-                self._backlog.clear()
-                state = 0
-            elif reply.ptype == state:
-                if state == 2:
-                    try:
-                        ident = parse_sync2(reply.data)
-                    except SipError as exc:
-                        raise LinkError(f"{self.url}: bad SYNC2 reply: {exc}") from exc
-                state += 1
-            else:
-                state = 0
-        assert ident is not None
-        time.sleep(0.1)  # ARIA sleeps one cycle before OPEN
-        self.send(arcos.com_int(arcos.OPEN, 1))
-        config = self._request_config()
-        baud = self._switch_baud(config)
-        self.send(arcos.com_int(arcos.ENABLE, 1))
-        self.send(arcos.com_int(arcos.SONAR, 1))
-        name, cls, sub = ident
-        return Handshake(name, cls, sub, config, baud)
-
-    def _request_config(self) -> RobotConfig | None:
-        """CONFIG 1, repeated every 200 ms, for at most `config_timeout_s`; None if the robot sends none."""
-        deadline = time.monotonic() + self.config_timeout_s
-        while time.monotonic() < deadline:
-            self.send(arcos.com_int(arcos.CONFIG, 1))
-            reply = self._wait_packet(
-                min(0.2, deadline - time.monotonic()), lambda p: p.ptype == arcos.CONFIG_TYPE
-            )
-            if reply is not None:
-                try:
-                    return parse_config(reply.data)
-                except SipError as exc:
-                    log.warning("%s: dropped CONFIG packet: %s", self.url, exc)
-        log.info(
-            "%s: no CONFIG packet within %.1f s; going on with the parameter file",
-            self.url,
-            self.config_timeout_s,
-        )
-        return None
-
-    def _switch_baud(self, config: RobotConfig | None) -> int | None:
-        """HOSTBAUD to `switch_baud` on a serial device when CONFIG says autobaud == 2; back off if it fails."""
-        assert self.port is not None
-        if not is_serial_device(self.url):
-            return None
-        target = self.switch_baud
-        if config is None or config.autobaud != 2 or target is None or target == self.baud:
-            return self.baud
-        code = arcos.HOSTBAUD_CODES.get(target)
-        if code is None:
-            log.warning("%s: no HOSTBAUD code for %d baud; staying at %d", self.url, target, self.baud)
-            return self.baud
-        self.send(arcos.com_int(arcos.HOSTBAUD, code))
-        self.port.flush()
-        time.sleep(0.05)
-        self.port.baudrate = target
-        self.parser.reset()
-        self.send(arcos.com(arcos.PULSE))
-        if self._wait_packet(1.0, lambda p: True) is not None:
-            log.info("%s: switched to %d baud", self.url, target)
-            return target
-        log.warning("%s: no packet at %d baud; back to %d", self.url, target, self.baud)
-        self.port.baudrate = self.baud
-        self.parser.reset()
-        return self.baud
-
-    def close(self, clean: bool = True) -> None:
-        """Close the port; with `clean`, first ENABLE 0, 100 ms, CLOSE (ARIA's disconnect)."""
-        port, self.port = self.port, None
-        if port is None:
-            return
-        if clean:
-            try:
-                with self._send_lock:
-                    port.write(arcos.com_int(arcos.ENABLE, 0))
-                    port.flush()
-                time.sleep(0.1)
-                with self._send_lock:
-                    port.write(arcos.com_int(arcos.CLOSE, 1))
-                    port.flush()
-                time.sleep(0.1)
-            except (serial.SerialException, OSError) as exc:
-                log.info("%s: clean close failed: %s", self.url, exc)
-        with contextlib.suppress(serial.SerialException, OSError):
-            port.close()
-
-
-class LinkSupervisor:
-    """Keeps one robot connected on its own thread: connect, read, hand packets on, reconnect with backoff.
-
-    Callbacks run on the supervisor thread (the adapter hands them to its worker with `call_soon`):
-    `on_connected(handshake)`, `on_packets(packets, received_ns, drop_reasons)`, `on_lost(reason)`,
-    `on_connect_failed(reason)`. `drop(reason)` (any thread) forces a reconnect, e.g. when no SIP came for 2 s.
-    """
-
-    def __init__(
-        self,
-        make_link: Callable[[], ArcosLink],
-        *,
-        on_connected: Callable[[Handshake], None],
-        on_packets: Callable[[list[arcos.Packet], int, list[str]], None],
-        on_lost: Callable[[str], None],
-        on_connect_failed: Callable[[str], None],
-        backoff_s: tuple[float, float] = (0.5, 5.0),
-        read_timeout_s: float = 0.02,
-    ) -> None:
-        self._make_link = make_link
-        self._on_connected = on_connected
-        self._on_packets = on_packets
-        self._on_lost = on_lost
-        self._on_connect_failed = on_connect_failed
-        self._backoff_s = backoff_s
-        self._read_timeout_s = read_timeout_s
-        self._stop = threading.Event()
-        self._drop_reason: str | None = None
-        self._link: ArcosLink | None = None
-        self._link_lock = threading.Lock()
-        self._thread = threading.Thread(target=self._run, name="bridge-link", daemon=True)
+        self.handshaker: Handshaker | None = None
+        self._delay_ns = self.backoff_initial_ns
+        self._retry_ns: int | None = None  # None: open at the first poll
+        self._discard_before_ns: int | None = None
+        self._closing: list[tuple[int, Action]] = []  # (due ns, action) of the clean close
+        self._stop_when_closed = False
 
     @property
     def connected(self) -> bool:
-        """True while a handshaken link is up."""
-        return self._link is not None
+        """True from the handshake's end until the link is lost, dropped or stopped."""
+        return self.state == "connected"
 
-    def start(self) -> None:
-        """Start the supervisor thread."""
-        self._thread.start()
+    @property
+    def stopped(self) -> bool:
+        """True once `stop` has finished (the stream is closed and stays closed)."""
+        return self.state == "stopped"
 
-    def stop(self, timeout_s: float = 3.0) -> None:
-        """Disconnect cleanly (ENABLE 0, CLOSE) and end the thread."""
-        self._stop.set()
-        self._thread.join(timeout_s)
+    # ------------------------------------------------------------------ driver inputs
+    def poll(self, now_ns: int) -> list[Action]:
+        """Time passes: open when the backoff is over, timeouts of the handshake, expired partial packets,
+        the steps of a clean close."""
+        state = self.state
+        if state == "waiting":
+            if self._retry_ns is None or now_ns >= self._retry_ns:
+                self.state = "opening"
+                return [Open(self.url, self.baud)]
+            return []
+        if state == "handshake":
+            assert self.handshaker is not None
+            out = self._packets(self.parser.feed(b"", now_ns), now_ns)
+            if self.state == "handshake":
+                out += self._from_handshake(self.handshaker.poll(now_ns), now_ns)
+            return out
+        if state == "connected":
+            return self._connected_packets(self.parser.feed(b"", now_ns), now_ns)
+        if state == "closing":
+            return self._close_steps(now_ns)
+        return []
 
-    def drop(self, reason: str) -> None:
-        """Close the current link and reconnect."""
-        self._drop_reason = reason
+    def feed(self, data: bytes, now_ns: int) -> list[Action]:
+        """Bytes from the stream, received at `now_ns`."""
+        if self.state not in ("handshake", "connected"):
+            return []  # before the handshake starts, or from a link being closed: not for anyone
+        if self._discard_before_ns is not None and now_ns < self._discard_before_ns:
+            return []
+        return self._packets(self.parser.feed(data, now_ns), now_ns)
 
-    def send(self, packets: list[bytes]) -> bool:
-        """Send packets on the current link; False if there is none or the write failed (a reconnect follows)."""
-        with self._link_lock:
-            link = self._link
-        if link is None:
-            return False
-        try:
-            for p in packets:
-                link.send(p)
-        except (serial.SerialException, OSError) as exc:
-            self.drop(f"write failed: {exc}")
-            return False
-        return True
+    def opened(self, now_ns: int) -> list[Action]:
+        """The stream asked for by `Open` is open: start the handshake."""
+        if self.state != "opening":
+            return []
+        self.state = "handshake"
+        self.parser = arcos.PacketParser()
+        self._discard_before_ns = None
+        self.handshaker = Handshaker(
+            self.url,
+            serial=self.serial,
+            baud=self.baud,
+            switch_baud=self.switch_baud,
+            config_timeout_s=self.config_timeout_s,
+        )
+        return self._from_handshake(self.handshaker.start(now_ns), now_ns)
 
-    def _run(self) -> None:
-        delay = self._backoff_s[0]
-        while not self._stop.is_set():
-            link = self._make_link()
-            try:
-                handshake = link.open()
-            except LinkError as exc:
-                self._on_connect_failed(str(exc))
-                self._stop.wait(delay)
-                delay = min(delay * 2, self._backoff_s[1])
-                continue
-            delay = self._backoff_s[0]
-            self._drop_reason = None
-            with self._link_lock:
-                self._link = link
-            self._on_connected(handshake)
-            reason = self._read_until_lost(link)
-            with self._link_lock:
-                self._link = None
-            # A broken port cannot carry ENABLE 0 / CLOSE; a silent one (no SIPs) may still take them.
-            link.close(clean=not reason.startswith(("read failed", "write failed")))
-            if not self._stop.is_set():
-                self._on_lost(reason)
-                self._stop.wait(delay)
+    def open_failed(self, reason: str, now_ns: int) -> list[Action]:
+        """The stream asked for by `Open` did not open."""
+        if self.state != "opening":
+            return []
+        return [ConnectFailed(reason), *self._after_attempt(now_ns, failed=True)]
 
-    def _read_until_lost(self, link: ArcosLink) -> str:
-        while not self._stop.is_set():
-            if self._drop_reason is not None:
-                return self._drop_reason
-            try:
-                packets, received_ns = link.read_packets(self._read_timeout_s)
-            except (serial.SerialException, OSError) as exc:
-                return f"read failed: {exc}"
-            drops = link.parser.take_drops()
-            if packets or drops:
-                self._on_packets(packets, received_ns, drops)
-        return "stopping"
+    def stream_failed(self, reason: str, now_ns: int) -> list[Action]:
+        """The stream broke (EOF, a read or write error): close it, no clean close; reconnect after backoff."""
+        state = self.state
+        if state == "handshake":
+            failure = ConnectFailed(f"{self.url}: link failed during handshake: {reason}")
+            return [Close(), failure, *self._after_attempt(now_ns, failed=True)]
+        if state == "connected":
+            return [Close(), Lost(reason), *self._after_attempt(now_ns, failed=False)]
+        if state == "closing":  # already given up: skip the rest of the clean close
+            self._closing.clear()
+            return [Close(), *self._after_attempt(now_ns, failed=False)]
+        return []
+
+    def drop(self, reason: str, now_ns: int) -> list[Action]:
+        """The driver gives up a connected link that may still carry bytes (no SIP for a while, a robot
+        reset): `Lost`, the clean close, then a reconnect after backoff."""
+        if self.state != "connected":
+            return []
+        return [Lost(reason), *self._begin_close(now_ns)]
+
+    def send(self, packets: list[bytes]) -> list[Action]:
+        """Commands for a connected robot (nothing while not connected)."""
+        if self.state != "connected":
+            return []
+        return [Write(p) for p in packets]
+
+    def stop(self, now_ns: int) -> list[Action]:
+        """The service stops: close cleanly if the robot is open (the steps follow on `poll`), and do not
+        reconnect. `stopped` is true when done."""
+        self._stop_when_closed = True
+        state = self.state
+        if state == "connected" or (state == "handshake" and self.handshaker and self.handshaker.robot_open):
+            return self._begin_close(now_ns)
+        if state == "handshake":
+            self.state = "stopped"
+            return [Close()]
+        if state in ("waiting", "opening"):
+            self.state = "stopped"
+        return []
+
+    def finish(self, now_ns: int) -> list[Action]:
+        """Stop now, with no time left to wait: what remains of the clean close goes out at once."""
+        out = self.stop(now_ns) if not self._stop_when_closed else []
+        if self.state == "closing":
+            out += [action for _, action in self._closing]
+            self._closing.clear()
+            self.state = "stopped"
+        return out
+
+    # ------------------------------------------------------------------ internals
+    def _packets(self, packets: list[arcos.Packet], now_ns: int) -> list[Action]:
+        if self.state == "connected":
+            return self._connected_packets(packets, now_ns)
+        out: list[Action] = []
+        for i, packet in enumerate(packets):
+            if self.state != "handshake":
+                break
+            assert self.handshaker is not None
+            out += self._from_handshake(self.handshaker.packet(packet, now_ns), now_ns)
+            if self.state == "connected":  # what followed the handshake's last reply is the robot's data
+                out += self._connected_packets(packets[i + 1 :], now_ns)
+                break
+        return out
+
+    def _connected_packets(self, packets: list[arcos.Packet], now_ns: int) -> list[Action]:
+        drops = self.parser.take_drops()
+        return [Packets(packets, now_ns, drops)] if packets or drops else []
+
+    def _from_handshake(self, actions: list[Action | Discard], now_ns: int) -> list[Action]:
+        out: list[Action] = []
+        for action in actions:
+            if isinstance(action, Discard | SetBaud):
+                # Input received before this moment came before the robot's answer (or at the old rate).
+                self.parser.reset()
+                self.parser.take_drops()
+                self._discard_before_ns = now_ns
+                if isinstance(action, Discard):
+                    continue
+            out.append(action)
+        assert self.handshaker is not None
+        if self.handshaker.phase == "done":
+            self.state = "connected"
+            self._delay_ns = self.backoff_initial_ns
+        elif self.handshaker.phase == "failed":
+            out += [Close(), *self._after_attempt(now_ns, failed=True)]
+        return out
+
+    def _begin_close(self, now_ns: int) -> list[Action]:
+        self.state = "closing"
+        step = round(CLOSE_STEP_S * NS)
+        self._closing = [
+            (now_ns + step, Write(arcos.com_int(arcos.CLOSE, 1))),
+            (now_ns + 2 * step, Close()),
+        ]
+        return [Write(arcos.com_int(arcos.ENABLE, 0))]
+
+    def _close_steps(self, now_ns: int) -> list[Action]:
+        out: list[Action] = []
+        while self._closing and self._closing[0][0] <= now_ns:
+            out.append(self._closing.pop(0)[1])
+        if not self._closing:
+            out += self._after_attempt(now_ns, failed=False)
+        return out
+
+    def _after_attempt(self, now_ns: int, *, failed: bool) -> list[Action]:
+        """Wait the backoff before the next attempt (it doubles while attempts fail), or stay stopped."""
+        self.handshaker = None
+        if self._stop_when_closed:
+            self.state = "stopped"
+            return []
+        self.state = "waiting"
+        self._retry_ns = now_ns + self._delay_ns
+        if failed:
+            self._delay_ns = min(self._delay_ns * 2, self.backoff_max_ns)
+        return []
