@@ -374,13 +374,14 @@ class ServiceContext:
     def run_pending(self) -> int:
         """Run every queued item now, including those queued meanwhile; how many ran (lockstep driving)."""
         ran = 0
-        while True:
+        while not self._queue.empty():
             try:
                 item = self._queue.get_nowait()
             except queue.Empty:
-                return ran
+                break
             self._run(item)
             ran += 1
+        return ran
 
     def next_timer_s(self) -> float | None:
         """When the next timer is due on this context's clock (None without timers)."""
@@ -404,7 +405,10 @@ class ServiceContext:
             with self._counter_lock:
                 self.errors += 1
             self._log_limited(
-                "handler", type(exc).__name__, f"error in handler: {exc!r}\n{traceback.format_exc(limit=4)}"
+                "handler",
+                type(exc).__name__,
+                f"error in handler: {exc!r}\n{traceback.format_exc(limit=4)}",
+                logging.ERROR,
             )
             return None
 
@@ -419,13 +423,13 @@ class ServiceContext:
             self.received += 1
             self._last_input = self.clock.monotonic_s()
 
-    def _log_limited(self, source: str, reason: str, line: str) -> None:
+    def _log_limited(self, source: str, reason: str, line: str, level: int = logging.WARNING) -> None:
         now = self.clock.monotonic_s()
         window = self._log_windows.setdefault((source, reason), [])
         window[:] = [t for t in window if now - t < LOG_WINDOW_S]
         if len(window) < LOG_BURST:
             window.append(now)
-            self.log.warning(line)
+            self.log.log(level, line)
 
     def shutdown(self) -> None:
         """Run the stop callbacks (newest first), end pending queries and close the bus."""

@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import concurrent.futures
 import json
+import logging
 import math
 import multiprocessing
 import shutil
@@ -58,6 +59,7 @@ from schemas.messages import (
 from schemas.robot_model import robot_model
 from services.navigator.grid import rasterize
 from services.navigator.planner import path_length_m, plan
+from services.runtime.context import ServiceContext
 from services.runtime.lockstep import LockstepHub
 from services.runtime.service import load_adapter
 from sim.evaluation.deployment import MANIFEST, Instance, mission_instances
@@ -68,6 +70,7 @@ from sim.truth import label_legend
 from sim.world import World, load_world
 
 COVERAGE_PERIOD_S = 15.0
+COVERAGE_SUBSAMPLE = 4  # coverage over time asks about every 4th floor point (the final figures ask all)
 FLOOR_STEP_M = 0.1  # spacing of the ground points used to measure clicks and coverage
 
 
@@ -140,6 +143,7 @@ class Mission:
                     inst.config["profile"] = inst.overrides["profile"] = localizer_profile
         self.digests: dict[str, str] = {}
         self.overrides: dict[str, dict] = {}
+        self.contexts: dict[str, ServiceContext] = {}
         self.settings: dict[str, object] = {}
         self.robot_ids = [r.id for r in self.world.robots]
         self.camera_fps = {c.id: min(camera_fps or c.fps, c.fps) for c in self.world.cameras}
@@ -185,6 +189,7 @@ class Mission:
         ctx.devices = self.devices.for_context(ctx)
         adapter.start(ctx, settings)
         name = f"{service}/{inst.instance_id}"
+        self.contexts[name] = ctx
         self.digests[name] = settings.digest()
         self.overrides[name] = inst.overrides
         self.settings[name] = settings
@@ -277,7 +282,8 @@ class Mission:
         if t >= self._next_coverage_s:
             self._next_coverage_s += COVERAGE_PERIOD_S
             for cid in self.camera_fps:
-                self.truth.coverage[cid].append((t, self.click_errors(cid, "default")["coverage_frac"]))
+                frac = self.click_errors(cid, "default", every=COVERAGE_SUBSAMPLE)["coverage_frac"]
+                self.truth.coverage[cid].append((t, frac))
 
     def run_for(self, seconds: float, progress: Progress | None = None) -> None:
         """Step for `seconds` of sim time."""
@@ -394,10 +400,11 @@ class Mission:
         ok &= (px[:, 0] >= 2) & (px[:, 0] <= spec.width - 3) & (px[:, 1] >= 2) & (px[:, 1] <= spec.height - 3)
         return px[ok], xy[ok]
 
-    def click_errors(self, cam_id: str, method: str) -> dict:
-        """Ask the mapping store for every visible floor pixel, one lookup each as a client asks: the error
-        of the answers it knows (provisional points do not count) and the share it knows."""
+    def click_errors(self, cam_id: str, method: str, every: int = 1) -> dict:
+        """Ask the mapping store for every visible floor pixel (every `every`-th), one lookup each as a client
+        asks: the error of the answers it knows (provisional points do not count) and the share it knows."""
         px, xy = self.floor[cam_id]
+        px, xy = px[::every], xy[::every]
         key = self.bus.keys.lookup(cam_id)
         stamp = stamp_ns(self.sim.t_s)
         err = np.full(len(px), math.nan)
@@ -542,9 +549,13 @@ def run_mission(
     target_timeout_s: float = 120.0,
     progress: bool = True,
     report: Path | None = None,
+    log_level: str | None = None,
 ) -> dict:
     """Wander, then intercept `targets` targets; the metrics as a dict. `profile` (the localizer's) and
-    `camera_fps` override what the manifest and the world say, and are reported."""
+    `camera_fps` override what the manifest and the world say, and are reported. `log_level`: the
+    services' (as this process's root logger's)."""
+    if log_level is not None:
+        logging.getLogger().setLevel(log_level.upper())
     wall0 = time.monotonic()
     mission = Mission(world, seed=seed, camera_fps=camera_fps, localizer_profile=profile)
     try:
@@ -650,7 +661,12 @@ def summarize(mission: Mission, clicks: dict, results: list[TargetResult], wall_
         "wiring": "adapters",
         "camera_fps": dict(mission.camera_fps),
         "services": {
-            name: {"settings_digest": digest, "overrides": mission.overrides[name]}
+            name: {
+                "settings_digest": digest,
+                "overrides": mission.overrides[name],
+                "errors": mission.contexts[name].errors,
+                "dropped": mission.contexts[name].dropped,
+            }
             for name, digest in mission.digests.items()
         },
         "per_camera": per_camera,
@@ -805,6 +821,11 @@ def main(argv: list[str]) -> int:
         default=1,
         help="seeds run in this many processes at once (default 1; lockstep only)",
     )
+    p.add_argument(
+        "--log-level",
+        default="error",
+        help="the services' log level (default error: their handler errors; warning adds dropped inputs)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument(
         "--over-bus",
@@ -812,6 +833,7 @@ def main(argv: list[str]) -> int:
         help="every service as its own process on a zenoh router, in real time (wander minutes are wall minutes)",
     )
     args = p.parse_args(argv)
+    logging.getLogger().setLevel(args.log_level.upper())
     if args.over_bus:
         from sim.evaluation.over_bus import run_over_bus
 
@@ -837,6 +859,7 @@ def main(argv: list[str]) -> int:
             None
             if args.no_report
             else (args.report or Path("reports") / f"mission-{world_name}-s{seed}.png"),
+            args.log_level,
         )
         for seed in seeds
     ]

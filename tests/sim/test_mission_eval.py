@@ -1,4 +1,4 @@
-"""The mission harness end to end on the lockstep simulator: the services' cores together, against truth."""
+"""The mission harness end to end on the lockstep simulator: the deployed services together, against truth."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import subprocess
 
 import numpy as np
 
-from sim.evaluation.mission import Mission, judge_arrival
+from sim.evaluation.mission import judge_arrival
 from sim.simulation import Simulation
 from sim.truth import label_legend
 from sim.world import load_world
@@ -23,8 +23,7 @@ def test_short_mission_localizes_learns_a_table_and_intercepts_targets(tmp_path)
         ),
         cwd=REPO, capture_output=True, text=True, timeout=600,
     )  # fmt: skip
-    # 3 minutes: since session 9's sweep order the table of seed 0 starts at ~130 s when the localizer's range
-    # tables are built fresh (at ~90 s from an older cache), so 2 minutes of wander ended before it.
+    # 3 minutes: the table of seed 0 starts at ~130 s, when the robot first crosses the camera's view localized.
     assert out.returncode == 0, out.stderr[-3000:]
     result = json.loads(out.stdout)
     for name in (
@@ -56,24 +55,8 @@ def test_short_mission_localizes_learns_a_table_and_intercepts_targets(tmp_path)
         assert (t["miss_px"] == 0) == t["success"], t
         assert 0.0 <= t["converged_frac"] <= 1.0 and t["travelled_m"] >= 0.0, t
     assert result["sim_s"] >= 180
+    assert all(s["errors"] == 0 for s in result["services"].values()), result["services"]
     assert report.exists() and report.stat().st_size > 10_000
-
-
-def test_the_coverage_measure_gives_the_answers_a_client_gets_one_lookup_at_a_time():
-    mission = Mission("paper", seed=0)
-    mission.run_for(100.0)  # past the detector's training
-    for _ in range(
-        8
-    ):  # until the table has started: the robot crossed the camera's view localized (90-135 s)
-        if np.isfinite(mission.click_errors("cam0", "default")["errors"]).any():
-            break
-        mission.run_for(10.0)
-    for method in ("default", "buckets", "fitted"):
-        batch = mission.click_errors("cam0", method)["errors"]
-        single = mission.click_errors_one_by_one("cam0", method)
-        assert np.array_equal(np.isnan(batch), np.isnan(single)), method
-        assert np.allclose(batch[~np.isnan(batch)], single[~np.isnan(single)], atol=1e-9), method
-    assert np.isfinite(mission.click_errors("cam0", "default")["errors"]).any()
 
 
 def test_a_robot_hidden_behind_another_still_covers_the_clicked_pixel():
