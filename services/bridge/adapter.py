@@ -19,39 +19,96 @@ from services.bridge import arcos, core
 from services.bridge.link import ArcosLink, Handshake, LinkSupervisor
 from services.bridge.sip import SipDecoder, SipError, parse_config
 from services.runtime import ServiceContext, ServiceSettings
+from services.runtime.defaults import default_of
 
 SERVICE = "bridge"
 
 
+_BACKOFF_S = default_of(LinkSupervisor, "backoff_s")
+
+
 class Settings(ServiceSettings):
-    """Bridge settings; env overrides `INTERCEPT_BRIDGE_<FIELD>`."""
+    """Bridge settings: the robot's port and parameter file, command limits, timeouts, reconnecting."""
 
     port: str = Field(
         default="socket://127.0.0.1:8101",
         description="pyserial URL or device: /dev/ttyUSB0, socket://host:port",
     )
     model: str = Field(
-        default="p3dx", description="robot parameter file: deploy/robots/<model>.yaml or a path"
+        default="p3dx",
+        description="robot parameter file: a name in deploy/robots (p3dx) or a path; conversion factors, "
+        "sonar table, limits",
+        json_schema_extra={"file": "robot_model"},
     )
-    robot_id: str | None = Field(default=None, description="defaults to the instance id")
-    baud: int = Field(default=9600, gt=0, description="serial devices only: the rate to connect at")
+    robot_id: str | None = Field(default=None, description="the robot's id on the bus; null: the instance id")
+    baud: int = Field(
+        default=default_of(ArcosLink, "baud"),
+        gt=0,
+        description="serial devices only: the rate to connect at",
+        json_schema_extra={"unit": "baud"},
+    )
     switch_baud: int | None = Field(
-        default=38400, description="HOSTBAUD to this rate if CONFIG allows; None: stay"
+        default=default_of(ArcosLink, "switch_baud"),
+        gt=0,
+        description="serial devices only: HOSTBAUD to this rate if CONFIG allows; null: stay at baud",
+        json_schema_extra={"unit": "baud"},
     )
-    max_v_mps: float = Field(default=1.0, gt=0)
-    max_omega_radps: float = Field(default=math.radians(100), gt=0)
+    max_v_mps: float = Field(
+        default=1.0,
+        gt=0,
+        description="clamp on commanded speed (the tightest of this, the model's and CONFIG's is used)",
+        json_schema_extra={"unit": "m/s"},
+    )
+    max_omega_radps: float = Field(
+        default=math.radians(100),
+        gt=0,
+        description="clamp on commanded turn rate (the tightest of this, the model's and CONFIG's is used)",
+        json_schema_extra={"unit": "rad/s"},
+    )
     cmd_timeout_s: float = Field(
-        default=0.5, gt=0, description="stop the robot when no command for this long"
+        default=default_of(core.CommandGate, "timeout_ns") / 1e9,
+        gt=0,
+        description="stop the robot when no command came for this long",
+        json_schema_extra={"unit": "s"},
     )
-    link_timeout_s: float = Field(default=2.0, gt=0, description="link lost when no SIP for this long")
-    drive: Literal["vel_rvel", "vel2"] = "vel_rvel"
+    link_timeout_s: float = Field(
+        default=default_of(core.LinkWatch, "timeout_ns") / 1e9,
+        gt=0,
+        description="the link is lost when no SIP came for this long",
+        json_schema_extra={"unit": "s"},
+    )
+    drive: Literal["vel_rvel", "vel2"] = Field(
+        default=default_of(core.CommandSchedule, "mode"),
+        description="VEL (mm/s) + RVEL (deg/s), or VEL2 (wheel speeds)",
+    )
     hard_stop: bool = Field(
-        default=True, description="timeout/e-stop stops send ESTOP (no deceleration ramp)"
+        default=default_of(core.CommandSchedule, "hard_stop"),
+        description="a timeout or e-stop stop sends ESTOP first (no deceleration ramp)",
     )
-    control_period_s: float = Field(default=0.02, gt=0)
-    config_timeout_s: float = Field(default=1.0, ge=0)
-    backoff_initial_s: float = Field(default=0.5, gt=0)
-    backoff_max_s: float = Field(default=5.0, gt=0)
+    control_period_s: float = Field(
+        default=0.02,
+        gt=0,
+        description="control tick: command timeout, link watch, refresh",
+        json_schema_extra={"unit": "s"},
+    )
+    config_timeout_s: float = Field(
+        default=default_of(ArcosLink, "config_timeout_s"),
+        ge=0,
+        description="how long to wait for CONFIG after connecting before going on without it",
+        json_schema_extra={"unit": "s"},
+    )
+    backoff_initial_s: float = Field(
+        default=_BACKOFF_S[0],
+        gt=0,
+        description="first wait before reconnecting (it doubles on each failed try)",
+        json_schema_extra={"unit": "s"},
+    )
+    backoff_max_s: float = Field(
+        default=_BACKOFF_S[1],
+        gt=0,
+        description="longest wait before reconnecting",
+        json_schema_extra={"unit": "s"},
+    )
 
 
 class Bridge:

@@ -33,21 +33,38 @@ from schemas.prior_map import load_prior_map
 from services.console.state import ConsoleState
 from services.console.web import Actions, create_app
 from services.runtime import ServiceContext, ServiceSettings, TypedPublisher
+from services.runtime.defaults import default_of
 
 SERVICE = "console"
 
 
 class Settings(ServiceSettings):
-    """Console settings; env overrides `INTERCEPT_CONSOLE_<FIELD>`."""
+    """Console settings: where the operator's page is served, the map it draws."""
 
     host: str = Field(default="127.0.0.1", description="address to serve the page on")
-    port: int = Field(default=8080, ge=0, le=65535, description="0 picks a free port (logged)")
-    map_file: Path | None = Field(
-        default=None, description="prior map to draw (e.g. sim/worlds/paper.map.yaml)"
+    port: int = Field(
+        default=8080, ge=0, le=65535, description="TCP port of the page; 0 picks a free one (logged)"
     )
-    jpeg_quality: int = Field(default=80, ge=10, le=100, description="for cameras that publish raw frames")
-    projection_period_s: float = Field(default=0.5, gt=0, description="how often to ask where robots appear")
-    event_log: int = Field(default=200, ge=10)
+    map_file: Path | None = Field(
+        default=None,
+        description="the site's prior map to draw (YAML, schemas/prior_map.py): a path; null: no map",
+        json_schema_extra={"file": "path"},
+    )
+    jpeg_quality: int = Field(
+        default=default_of(ConsoleState, "jpeg_quality"),
+        ge=10,
+        le=100,
+        description="JPEG quality of the page's video, for cameras that publish raw frames",
+    )
+    projection_period_s: float = Field(
+        default=0.5,
+        gt=0,
+        description="how often to ask the tables where each robot appears",
+        json_schema_extra={"unit": "s"},
+    )
+    event_log: int = Field(
+        default=default_of(ConsoleState, "event_log"), ge=10, description="events kept for the page, the most"
+    )
 
 
 class _Publishers:

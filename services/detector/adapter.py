@@ -36,6 +36,7 @@ from services.detector.robot_pick import PickParams
 from services.detector.split import SplitParams
 from services.detector.zones import Zone, ZoneParams
 from services.runtime import ServiceContext, ServiceSettings
+from services.runtime.defaults import default_of
 
 SERVICE = "detector"
 
@@ -43,38 +44,116 @@ SERVICE = "detector"
 class ZoneSetting(BaseModel):
     """A watched image zone: a polygon of (u, v) pixels."""
 
-    name: str = Field(min_length=1, max_length=64)
-    polygon: list[tuple[float, float]] = Field(min_length=3)
+    name: str = Field(min_length=1, max_length=64, description="the zone's name, in targets and events")
+    polygon: list[tuple[float, float]] = Field(
+        min_length=3,
+        description="its corners, (u, v) pixels of the camera's image",
+        json_schema_extra={"unit": "px"},
+    )
 
 
 class Settings(ServiceSettings):
-    """Detector settings; env overrides `INTERCEPT_DETECTOR_<FIELD>`."""
+    """Detector settings: the background model, blobs, which blob is which robot, autonomous targets."""
 
-    cam_id: str | None = Field(default=None, description="defaults to the instance id")
-    robots: list[str] = Field(default_factory=lambda: ["r1"], description="robot ids whose blobs to find")
-    train_s: float = Field(default=60.0, gt=0, description="empty-scene training period, s of frame stamps")
-    k: float = Field(default=4.0, gt=0)
-    d_floor: float = Field(default=4.0, ge=0, description="floor on D(x), grey levels")
-    normalize: bool = True
-    shadow_suppression: bool = True
-    update_tau_s: float = Field(default=30.0, gt=0)
-    median_ksize: int = Field(default=5, ge=0)
-    close_ksize: int = Field(default=9, ge=0)
-    min_area_px: int = Field(default=80, ge=1)
-    down: tuple[float, float] = (0.0, 1.0)
-    confidence_gate: float = Field(default=0.5, ge=0, le=1)
-    split_merged: bool = Field(
-        default=True, description="cut a robot's part out of a blob it shares with a person (split.py)"
+    cam_id: str | None = Field(default=None, description="the camera's id on the bus; null: the instance id")
+    robots: list[str] = Field(
+        default_factory=lambda: ["r1"], description="robot ids whose blobs to find (their odometry and poses)"
     )
-    autonomous_targets: bool = Field(default=False, description="raise targets from zones (off by default)")
-    zones: list[ZoneSetting] = Field(default_factory=list)
-    dwell_s: float = Field(default=3.0, gt=0)
-    mask_rate_hz: float = Field(default=1.0, gt=0)
+    train_s: float = Field(
+        default=default_of(W4Params, "train_s"),
+        gt=0,
+        description="empty-scene training period, in frame-stamp time",
+        json_schema_extra={"unit": "s"},
+    )
+    k: float = Field(
+        default=default_of(W4Params, "k"),
+        gt=0,
+        description="W4's threshold: foreground is more than k·D below the minimum or above the maximum",
+    )
+    d_floor: float = Field(
+        default=default_of(W4Params, "d_floor"),
+        ge=0,
+        description="floor on D (the largest inter-frame difference learnt per pixel)",
+        json_schema_extra={"unit": "grey levels"},
+    )
+    normalize: bool = Field(
+        default=default_of(W4Params, "normalize"),
+        description="divide each frame by one gain (global lighting)",
+    )
+    shadow_suppression: bool = Field(
+        default=default_of(W4Params, "shadow_suppression"),
+        description="a foreground pixel uniformly darker than the reference (a cast shadow) is not foreground",
+    )
+    update_tau_s: float = Field(
+        default=default_of(W4Params, "update_tau_s"),
+        gt=0,
+        description="time constant of the reference's slow update (background pixels only)",
+        json_schema_extra={"unit": "s"},
+    )
+    median_ksize: int = Field(
+        default=default_of(BlobParams, "median_ksize"),
+        ge=0,
+        description="median filter on the mask (odd; 0 or 1: off)",
+        json_schema_extra={"unit": "px"},
+    )
+    close_ksize: int = Field(
+        default=default_of(BlobParams, "close_ksize"),
+        ge=0,
+        description="morphological closing of the mask, rejoining one object's fragments (0: off)",
+        json_schema_extra={"unit": "px"},
+    )
+    min_area_px: int = Field(
+        default=default_of(BlobParams, "min_area_px"),
+        ge=1,
+        description="smaller blobs are dropped",
+        json_schema_extra={"unit": "px²"},
+    )
+    down: tuple[float, float] = Field(
+        default=default_of(BlobParams, "down"),
+        description="the image's down direction (u, v), along which a blob's ground contact is its lowest point",
+    )
+    confidence_gate: float = Field(
+        default=default_of(PickParams, "gate"),
+        ge=0,
+        le=1,
+        description="a robot sighting at or above this confidence is `confident` (the mapping store uses it)",
+    )
+    split_merged: bool = Field(
+        default=default_of(SplitParams, "enabled"),
+        description="cut a robot's part out of a blob it shares with a person (split.py)",
+    )
+    autonomous_targets: bool = Field(
+        default=default_of(ZoneParams, "enabled"),
+        description="raise targets from tracks dwelling in the zones",
+    )
+    zones: list[ZoneSetting] = Field(default_factory=list, description="watched zones (autonomous targets)")
+    dwell_s: float = Field(
+        default=default_of(ZoneParams, "dwell_s"),
+        gt=0,
+        description="a track (not a robot) this long in a zone becomes a target",
+        json_schema_extra={"unit": "s"},
+    )
+    mask_rate_hz: float = Field(
+        default=1.0,
+        gt=0,
+        description="debug mask publishing rate on cam/<cam>/mask",
+        json_schema_extra={"unit": "Hz"},
+    )
     predict: bool = Field(default=True, description="ask the mapping store where each robot should appear")
-    predict_period_s: float = Field(default=0.5, gt=0)
-    predict_max_age_s: float = Field(default=1.5, gt=0)
+    predict_period_s: float = Field(
+        default=0.5, gt=0, description="how often to ask the mapping store", json_schema_extra={"unit": "s"}
+    )
+    predict_max_age_s: float = Field(
+        default=1.5,
+        gt=0,
+        description="a prediction from a pose older than this (by stamp) is not used",
+        json_schema_extra={"unit": "s"},
+    )
     predict_lag_pxps: float = Field(
-        default=40.0, ge=0, description="extra uncertainty per second of pose age"
+        default=40.0,
+        ge=0,
+        description="extra uncertainty of a prediction per second of its pose's age",
+        json_schema_extra={"unit": "px/s"},
     )
 
 

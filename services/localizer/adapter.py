@@ -8,9 +8,10 @@ LOCALIZATION_OK / LOCALIZATION_LOST events. All logic is in localizer.py (time f
 
 from __future__ import annotations
 
+import json
 import threading
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import Field
 
@@ -19,30 +20,60 @@ from schemas.messages import Odometry, ParticleCloud, PoseEstimate, Sonar
 from schemas.prior_map import load_prior_map
 from schemas.robot_model import robot_model
 from services.localizer.localizer import Localizer, Notice
-from services.localizer.particle_filter import PROFILES, profile_config
+from services.localizer.particle_filter import PROFILES, FilterConfig, profile_config
 from services.localizer.raycast import DEFAULT_CACHE_DIR
 from services.runtime import ServiceContext, ServiceSettings
+from services.runtime.defaults import default_of, overrides_model
 
 SERVICE = "localizer"
 REPO = Path(__file__).resolve().parents[2]
 
 
-class Settings(ServiceSettings):
-    """Localizer settings; env overrides `INTERCEPT_LOCALIZER_<FIELD>`."""
+def _profiles_value(field: str) -> str:
+    """What a filter parameter is in each profile, for the settings' documentation."""
+    values = ", ".join(f"{p} {json.dumps(getattr(profile_config(p), field))}" for p in PROFILES)
+    return f"the profile's ({values})"
 
-    map_file: str = Field(default=str(REPO / "sim/worlds/paper.map.yaml"), description="prior map (YAML)")
+
+FilterOverrides = overrides_model("FilterOverrides", FilterConfig, _profiles_value)
+
+
+class Settings(ServiceSettings):
+    """Localizer settings: the site's map and robot, the filter profile and its overrides."""
+
+    map_file: str = Field(
+        default=str(REPO / "sim/worlds/paper.map.yaml"),
+        description="the site's prior map (YAML, schemas/prior_map.py): a path",
+        json_schema_extra={"file": "path"},
+    )
     model: str = Field(
-        default="p3dx", description="robot parameter file: deploy/robots/<model>.yaml or a path"
+        default="p3dx",
+        description="robot parameter file: a name in deploy/robots (p3dx) or a path",
+        json_schema_extra={"file": "robot_model"},
     )
-    robot_id: str | None = Field(default=None, description="defaults to the instance id")
-    profile: str = Field(default="default", description=f"one of {', '.join(PROFILES)}")
-    overrides: dict[str, Any] = Field(
-        default_factory=dict, description="FilterConfig fields on top of the profile"
+    robot_id: str | None = Field(default=None, description="the robot's id on the bus; null: the instance id")
+    profile: Literal[tuple(PROFILES)] = Field(  # type: ignore[valid-type]
+        default="default", description="the filter's named parameter set (particle_filter.PROFILES)"
     )
-    table_cache_dir: str = Field(default=DEFAULT_CACHE_DIR, description="where range tables are cached")
-    particles_period_s: float = Field(default=0.5, gt=0, description="particle cloud publishing period")
-    particles_max: int = Field(default=300, ge=1, le=5000)
-    seed: int = 0
+    overrides: FilterOverrides = Field(  # type: ignore[valid-type]
+        default_factory=FilterOverrides, description="filter parameters on top of the profile"
+    )
+    table_cache_dir: str = Field(
+        default=DEFAULT_CACHE_DIR,
+        description="where range tables are cached, one file per map and table setting",
+    )
+    particles_period_s: float = Field(
+        default=0.5, gt=0, description="particle cloud publishing period", json_schema_extra={"unit": "s"}
+    )
+    particles_max: int = Field(
+        default=300, ge=1, le=5000, description="particles in a published cloud, the most"
+    )
+    seed: int = Field(default=default_of(Localizer, "seed"), description="the filter's random seed")
+
+
+def filter_config(s: Settings) -> FilterConfig:
+    """The filter's configuration: the profile, with the overrides given on top."""
+    return profile_config(s.profile, **s.overrides.model_dump(exclude_unset=True))
 
 
 def start(ctx: ServiceContext, settings: Settings) -> None:
@@ -50,7 +81,7 @@ def start(ctx: ServiceContext, settings: Settings) -> None:
     robot_id = settings.robot_id or ctx.instance_id
     prior_map = load_prior_map(settings.map_file)
     model = robot_model(settings.model)
-    config = profile_config(settings.profile, **settings.overrides)
+    config = filter_config(settings)
     pose_pub = ctx.publisher(ctx.keys.pose(robot_id), PoseEstimate)
     cloud_pub = ctx.publisher(ctx.keys.particles(robot_id), ParticleCloud)
     state: dict[str, Any] = {"loc": None, "stamp_ns": None, "cloud_stamp_ns": None}

@@ -34,10 +34,14 @@ class FilterConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    n_particles: int = Field(default=1000, ge=10, le=1_000_000)
+    n_particles: int = Field(default=1000, ge=10, le=1_000_000, description="particles (with kld: the most)")
     # Perception.
-    caster: Literal["table", "exact"] = "table"
-    table_res_m: float = Field(default=0.05, gt=0)
+    caster: Literal["table", "exact"] = Field(
+        default="table", description="expected ranges from a precomputed range table, or exact ray casting"
+    )
+    table_res_m: float = Field(
+        default=0.05, gt=0, description="range table cell size", json_schema_extra={"unit": "m"}
+    )
     table_n_theta: int = Field(default=256, ge=8, description="a power of two is fastest")
     sonar_cone: bool = Field(default=False, description="range = nearest echo in the robot model's beam cone")
     cone_rays: int = Field(default=7, ge=1, description="rays fanned across the cone (exact caster)")
@@ -45,41 +49,112 @@ class FilterConfig(BaseModel):
         default=None,
         gt=0,
         description="walls met more obliquely reflect the ping away (specular); None = off",
+        json_schema_extra={"unit": "rad"},
     )
-    beam_model: Literal["kernel_sum", "mixture"] = "kernel_sum"
+    beam_model: Literal["kernel_sum", "mixture"] = Field(
+        default="kernel_sum",
+        description="sum of per-beam Gaussian kernels (the method's), or AMCL's beam mixture (z_hit, z_short, "
+        "z_max, z_rand), a product over beams",
+    )
     kernel_sigma_m: float = Field(
-        default=0.15, gt=0, description="Gaussian kernel width (both models' hit term)"
+        default=0.15,
+        gt=0,
+        description="Gaussian kernel width (both models' hit term)",
+        json_schema_extra={"unit": "m"},
     )
-    z_hit: float = 0.75
-    z_short: float = 0.1
-    z_max: float = 0.05
-    z_rand: float = 0.1
-    lambda_short_per_m: float = 0.5
+    z_hit: float = Field(
+        default=0.75, ge=0, description="mixture: weight of the measurement near the expected range"
+    )
+    z_short: float = Field(
+        default=0.1, ge=0, description="mixture: weight of an unexpected obstacle short of the expected range"
+    )
+    z_max: float = Field(default=0.05, ge=0, description="mixture: weight of a max-range reading")
+    z_rand: float = Field(default=0.1, ge=0, description="mixture: weight of a uniformly random reading")
+    lambda_short_per_m: float = Field(
+        default=0.5,
+        gt=0,
+        description="mixture: decay of the short-reading exponential",
+        json_schema_extra={"unit": "1/m"},
+    )
     beam_exponent: float = Field(default=1.0, gt=0, description="tempering of the product over beams")
     # Resampling and recovery.
-    resampler: Literal["roulette", "systematic"] = "roulette"
-    recovery: Literal["fixed", "augmented"] = "fixed"
-    random_frac: float = Field(default=0.04, ge=0, le=1, description="fixed share redistributed uniformly")
-    alpha_slow: float = Field(default=0.01, gt=0, le=1)
-    alpha_fast: float = Field(default=0.2, gt=0, le=1)
-    random_frac_max: float = Field(default=0.3, ge=0, le=1)
-    kld: bool = False
-    kld_epsilon: float = Field(default=0.05, gt=0)
-    kld_z: float = Field(default=2.33, gt=0, description="upper 1 − δ quantile of N(0, 1); δ = 0.01")
-    kld_bin_xy_m: float = Field(default=0.25, gt=0)
-    kld_bin_theta_rad: float = Field(default=math.radians(15), gt=0)
-    kld_n_min: int = Field(default=200, ge=10)
-    # Motion.
-    drift_noise_trans_per_m: float = Field(default=0.1, ge=0, description="σ of translation per m travelled")
-    drift_noise_rot_per_rad: float = Field(default=0.1, ge=0, description="σ of rotation per rad turned")
-    drift_noise_rot_per_m: float = Field(
-        default=0.05, ge=0, description="σ of rotation (rad) per m travelled"
+    resampler: Literal["roulette", "systematic"] = Field(
+        default="roulette", description="roulette wheel (the method's), or low-variance systematic resampling"
     )
-    diffuse_sigma_xy_m: float = Field(default=0.02, ge=0)
-    diffuse_sigma_theta_rad: float = Field(default=0.02, ge=0)
+    recovery: Literal["fixed", "augmented"] = Field(
+        default="fixed",
+        description="a fixed share (random_frac) redistributed uniformly, or augmented MCL's share from "
+        "w_slow / w_fast",
+    )
+    random_frac: float = Field(default=0.04, ge=0, le=1, description="fixed share redistributed uniformly")
+    alpha_slow: float = Field(
+        default=0.01,
+        gt=0,
+        le=1,
+        description="augmented MCL: rate of the long-term mean beam likelihood w_slow",
+    )
+    alpha_fast: float = Field(
+        default=0.2,
+        gt=0,
+        le=1,
+        description="augmented MCL: rate of the short-term mean beam likelihood w_fast",
+    )
+    random_frac_max: float = Field(
+        default=0.3, ge=0, le=1, description="augmented MCL: the most redistributed at once"
+    )
+    kld: bool = Field(default=False, description="KLD-adaptive particle count (n_particles is the most)")
+    kld_epsilon: float = Field(
+        default=0.05, gt=0, description="KLD: bound on the error of the sampled distribution"
+    )
+    kld_z: float = Field(default=2.33, gt=0, description="upper 1 − δ quantile of N(0, 1); δ = 0.01")
+    kld_bin_xy_m: float = Field(
+        default=0.25, gt=0, description="KLD: histogram bin size in x and y", json_schema_extra={"unit": "m"}
+    )
+    kld_bin_theta_rad: float = Field(
+        default=math.radians(15),
+        gt=0,
+        description="KLD: histogram bin size in heading",
+        json_schema_extra={"unit": "rad"},
+    )
+    kld_n_min: int = Field(default=200, ge=10, description="KLD: the fewest particles")
+    # Motion.
+    drift_noise_trans_per_m: float = Field(
+        default=0.1, ge=0, description="σ of translation per m travelled", json_schema_extra={"unit": "m/m"}
+    )
+    drift_noise_rot_per_rad: float = Field(
+        default=0.1, ge=0, description="σ of rotation per rad turned", json_schema_extra={"unit": "rad/rad"}
+    )
+    drift_noise_rot_per_m: float = Field(
+        default=0.05,
+        ge=0,
+        description="σ of rotation (rad) per m travelled",
+        json_schema_extra={"unit": "rad/m"},
+    )
+    diffuse_sigma_xy_m: float = Field(
+        default=0.02,
+        ge=0,
+        description="diffuse: σ of the normal noise on x and y after resampling",
+        json_schema_extra={"unit": "m"},
+    )
+    diffuse_sigma_theta_rad: float = Field(
+        default=0.02,
+        ge=0,
+        description="diffuse: σ of the normal noise on the heading after resampling",
+        json_schema_extra={"unit": "rad"},
+    )
     # Free space and the estimate.
-    free_clearance_m: float = Field(default=0.0, ge=0, description="uniform samples keep this far from walls")
-    estimate_radius_m: float = Field(default=0.5, gt=0)
+    free_clearance_m: float = Field(
+        default=0.0,
+        ge=0,
+        description="uniform samples keep this far from walls",
+        json_schema_extra={"unit": "m"},
+    )
+    estimate_radius_m: float = Field(
+        default=0.5,
+        gt=0,
+        description="the estimate is the weighted mean of the particles within this of its centre",
+        json_schema_extra={"unit": "m"},
+    )
     estimate_centre: Literal["best_particle", "heaviest_cell"] = Field(
         default="best_particle",
         description="centre the estimate on the most probable particle (the method's), or on the most "
@@ -96,26 +171,63 @@ class FilterConfig(BaseModel):
         description="fresh beams that make an update; None = every sonar of the set heard in 2 s (>= 8)",
     )
     sonar_cycle_s: float | None = Field(
-        default=None, gt=0, description="firing interval per array (ARCOS 40 ms): date readings within a SIP"
+        default=None,
+        gt=0,
+        description="firing interval per array (ARCOS 40 ms): date readings within a SIP",
+        json_schema_extra={"unit": "s"},
     )
     gate_distance_m: float = Field(
-        default=0.0, ge=0, description="update only after this much travel (or ...)"
+        default=0.0,
+        ge=0,
+        description="update only after this much travel (or ...)",
+        json_schema_extra={"unit": "m"},
     )
     gate_angle_rad: float = Field(
-        default=0.0, ge=0, description="... this much turning); 0 and 0 = every time"
+        default=0.0,
+        ge=0,
+        description="... this much turning); 0 and 0 = every time",
+        json_schema_extra={"unit": "rad"},
     )
-    fit_tol_m: float = Field(default=0.3, gt=0, description="a beam agrees with the estimate within this")
-    fit_ema_alpha: float = Field(default=0.3, gt=0, le=1)
-    converge_confidence: float = Field(default=0.5, ge=0, le=1)
+    fit_tol_m: float = Field(
+        default=0.3,
+        gt=0,
+        description="a beam agrees with the estimate within this",
+        json_schema_extra={"unit": "m"},
+    )
+    fit_ema_alpha: float = Field(
+        default=0.3,
+        gt=0,
+        le=1,
+        description="rate of the fit's moving average (the share of beams agreeing with the estimate)",
+    )
+    converge_confidence: float = Field(
+        default=0.5,
+        ge=0,
+        le=1,
+        description="converged at this confidence (estimate mass × fit) or more, with a tight cloud",
+    )
     converge_hold_updates: int = Field(default=1, ge=1, description="updates the confidence must hold first")
-    lose_confidence: float = Field(default=0.25, ge=0, le=1)
-    converge_max_std_xy_m: float = Field(default=0.25, gt=0)
-    converge_max_std_theta_rad: float = Field(default=0.25, gt=0)
+    lose_confidence: float = Field(
+        default=0.25, ge=0, le=1, description="no longer converged below this confidence (hysteresis)"
+    )
+    converge_max_std_xy_m: float = Field(
+        default=0.25,
+        gt=0,
+        description="converged only with the estimate's x and y σ at most this",
+        json_schema_extra={"unit": "m"},
+    )
+    converge_max_std_theta_rad: float = Field(
+        default=0.25,
+        gt=0,
+        description="converged only with the estimate's heading σ at most this",
+        json_schema_extra={"unit": "rad"},
+    )
     lose_jump_m: float | None = Field(
         default=None,
         gt=0,
         description="the flag drops when the estimate lands this far from where odometry carried it "
         "(another mode took over); None = off",
+        json_schema_extra={"unit": "m"},
     )
     relocalize_lost_updates: int = Field(
         default=0, ge=0, description="re-spread after this many poor fits; 0 = off"
@@ -127,8 +239,12 @@ class FilterConfig(BaseModel):
     # The ambiguity test behind the converged flag (ambiguity.py).
     ambiguity_test: bool = Field(default=False, description="converge only ahead of the map's mirror poses")
     ambiguity_history_updates: int = Field(default=25, ge=1, description="updates of beams kept (history)")
-    ambiguity_exclusion_m: float = Field(default=1.0, gt=0, description="a rival pose is this far off ...")
-    ambiguity_exclusion_rad: float = Field(default=0.8, gt=0, description="... or turned this far")
+    ambiguity_exclusion_m: float = Field(
+        default=1.0, gt=0, description="a rival pose is this far off ...", json_schema_extra={"unit": "m"}
+    )
+    ambiguity_exclusion_rad: float = Field(
+        default=0.8, gt=0, description="... or turned this far", json_schema_extra={"unit": "rad"}
+    )
     ambiguity_candidates: int = Field(default=5, ge=1, description="best rivals refined on offsets")
     ambiguity_margin: float = Field(
         default=0.05, ge=0, le=1, description="history fit the estimate must lead every rival by"
@@ -159,17 +275,45 @@ class FilterConfig(BaseModel):
         description="the other robots' converged published poses are round bodies the sonar can see",
     )
     other_robot_radius_m: float | None = Field(
-        default=None, gt=0, description="their radius; None = this robot model's (a fleet of one type)"
+        default=None,
+        gt=0,
+        description="their radius; None = this robot model's (a fleet of one type)",
+        json_schema_extra={"unit": "m"},
     )
     other_robot_max_age_s: float = Field(
-        default=0.5, gt=0, description="a published pose older than this (by stamp) is not used"
+        default=0.5,
+        gt=0,
+        description="a published pose older than this (by stamp) is not used",
+        json_schema_extra={"unit": "s"},
     )
-    link_loss_s: float = Field(default=1.0, gt=0, description="odometry gap treated as link loss")
+    link_loss_s: float = Field(
+        default=1.0, gt=0, description="odometry gap treated as link loss", json_schema_extra={"unit": "s"}
+    )
     reappear_random_frac: float = Field(default=0.5, ge=0, le=1, description="share re-spread after a loss")
-    reappear_sigma_xy_m: float = Field(default=0.3, ge=0)
-    reappear_sigma_theta_rad: float = Field(default=0.3, ge=0)
-    max_speed_mps: float = Field(default=2.2, gt=0, description="odometry faster than this is a jump/reset")
-    max_turn_radps: float = Field(default=8.8, gt=0)
+    reappear_sigma_xy_m: float = Field(
+        default=0.3,
+        ge=0,
+        description="after a link loss: σ of the blur of every particle in x and y",
+        json_schema_extra={"unit": "m"},
+    )
+    reappear_sigma_theta_rad: float = Field(
+        default=0.3,
+        ge=0,
+        description="after a link loss: σ of the blur of every particle's heading",
+        json_schema_extra={"unit": "rad"},
+    )
+    max_speed_mps: float = Field(
+        default=2.2,
+        gt=0,
+        description="odometry faster than this is a jump/reset",
+        json_schema_extra={"unit": "m/s"},
+    )
+    max_turn_radps: float = Field(
+        default=8.8,
+        gt=0,
+        description="odometry turning faster than this is a jump/reset",
+        json_schema_extra={"unit": "rad/s"},
+    )
 
 
 PROFILES: dict[str, dict[str, object]] = {

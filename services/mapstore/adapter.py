@@ -12,6 +12,8 @@ from collections import Counter
 from pathlib import Path
 from typing import Literal
 
+from pydantic import Field
+
 from schemas.messages import (
     CorrespondenceSample,
     Coverage,
@@ -30,30 +32,91 @@ from services.mapstore.ingest import IngestConfig
 from services.mapstore.storage import SampleRow, SampleStore
 from services.mapstore.table import TableConfig
 from services.runtime import ServiceContext, ServiceSettings
+from services.runtime.defaults import default_of
 
 SERVICE = "mapstore"
 
 
 class Settings(ServiceSettings):
-    """Mapping-store settings (YAML keys; env `INTERCEPT_MAPSTORE_<FIELD>`)."""
+    """Mapping-store settings: the sample file, what to listen to, the robots' footprints, the tables."""
 
-    db_path: Path = Path("var/mapstore/samples.db")
-    synchronous: Literal["FULL", "NORMAL"] = "FULL"
-    cameras: list[str] = ["all"]  # camera ids, or ["all"] (wildcard subscription)
-    robots: list[str] = ["all"]  # robot ids, or ["all"]
-    robot_model: str = "p3dx"  # parameter file giving the footprint (length_front/rear_m, width_m, radius_m)
-    robot_models: dict[str, str] = {}  # per-robot parameter file, robot id -> model name or path
-    footprint: Literal["box", "circle"] = "box"  # near-edge model: the body box, or a circle of radius_m
-    max_skew_ms: float = 60.0  # a sighting pairs only with odometry (or, without odometry, poses) this close
-    max_pose_age_ms: float = 1500.0  # with odometry: the farthest a pose is carried to a sighting's stamp
-    use_odometry: bool = True  # subscribe to robot/<id>/odom to carry poses to sighting stamps
-    bucket_radius_px: float = 20.0
-    reservoir_max: int = 20_000
-    robust_method: Literal["RANSAC", "LMEDS"] = "RANSAC"
-    ransac_thresh_m: float = 0.25
-    coverage_period_s: float = 1.0
-    refit_period_s: float = 2.0
-    max_cameras: int = 32
+    db_path: Path = Field(
+        default=Path("var/mapstore/samples.db"), description="the SQLite sample file (made if missing)"
+    )
+    synchronous: Literal["FULL", "NORMAL"] = Field(
+        default=default_of(SampleStore, "synchronous"),
+        description="SQLite synchronous: FULL survives a power cut, NORMAL only a killed process",
+    )
+    cameras: list[str] = Field(
+        default_factory=lambda: ["all"],
+        description='camera ids to serve, or ["all"] (a wildcard subscription)',
+    )
+    robots: list[str] = Field(
+        default_factory=lambda: ["all"], description='robot ids to pair with, or ["all"]'
+    )
+    robot_model: str = Field(
+        default="p3dx",
+        description="robot parameter file giving the footprint of robots not in robot_models: a name in "
+        "deploy/robots (p3dx) or a path",
+        json_schema_extra={"file": "robot_model"},
+    )
+    robot_models: dict[str, str] = Field(
+        default_factory=dict,
+        description="per robot: robot id -> parameter file (a name in deploy/robots or a path)",
+        json_schema_extra={"file": "robot_model"},
+    )
+    footprint: Literal["box", "circle"] = Field(
+        default="box", description="near-edge model: the body's box, or a circle of the model's radius_m"
+    )
+    max_skew_ms: float = Field(
+        default=default_of(IngestConfig, "max_skew_ns") / 1e6,
+        gt=0,
+        description="a sighting pairs only with odometry (or, without odometry, a pose) this close in time",
+        json_schema_extra={"unit": "ms"},
+    )
+    max_pose_age_ms: float = Field(
+        default=default_of(IngestConfig, "max_pose_age_ns") / 1e6,
+        ge=0,
+        description="with odometry: the farthest a pose is carried to a sighting's stamp",
+        json_schema_extra={"unit": "ms"},
+    )
+    use_odometry: bool = Field(
+        default=True, description="subscribe to robot/<id>/odom to carry poses to sighting stamps"
+    )
+    bucket_radius_px: float = Field(
+        default=default_of(TableConfig, "bucket_radius_px"),
+        gt=0,
+        description="the published (bucket) method's averaging radius",
+        json_schema_extra={"unit": "px"},
+    )
+    reservoir_max: int = Field(
+        default=default_of(TableConfig, "reservoir_max"),
+        ge=1,
+        description="samples per camera kept in memory for fitting (a reservoir sample of all)",
+    )
+    robust_method: Literal["RANSAC", "LMEDS"] = Field(
+        default=default_of(FitConfig, "robust_method"), description="the homography's robust fit"
+    )
+    ransac_thresh_m: float = Field(
+        default=default_of(FitConfig, "ransac_thresh_m"),
+        gt=0,
+        description="RANSAC's inlier threshold, on the ground",
+        json_schema_extra={"unit": "m"},
+    )
+    coverage_period_s: float = Field(
+        default=1.0, gt=0, description="map/<cam>/coverage publishing period", json_schema_extra={"unit": "s"}
+    )
+    refit_period_s: float = Field(
+        default=2.0,
+        gt=0,
+        description="how often tables that grew enough are refitted",
+        json_schema_extra={"unit": "s"},
+    )
+    max_cameras: int = Field(
+        default=default_of(CoreConfig, "max_cameras"),
+        ge=1,
+        description="tables at most (about 20 MB each at 640 x 480): stray camera ids cannot grow it unbounded",
+    )
 
 
 def core_config(s: Settings) -> CoreConfig:

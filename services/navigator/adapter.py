@@ -31,32 +31,80 @@ from schemas.prior_map import PriorMap, load_prior_map
 from schemas.robot_model import robot_model
 from services.navigator.core import NavigatorConfig, NavigatorCore
 from services.runtime import ServiceContext, ServiceSettings
+from services.runtime.defaults import default_of
 
 SERVICE = "navigator"
 REPO = Path(__file__).resolve().parents[2]
 
 
 class Settings(ServiceSettings):
-    """Navigator settings; env overrides `INTERCEPT_NAVIGATOR_<FIELD>`."""
+    """Navigator settings: the site's map and robot, where targets come from, planning and exploring."""
 
-    robot_id: str | None = Field(default=None, description="defaults to the instance id")
+    robot_id: str | None = Field(default=None, description="the robot's id on the bus; null: the instance id")
     map_file: str = Field(
-        default="paper", description="prior map: a path, or a name in deploy/maps or sim/worlds"
+        default="paper",
+        description="the site's prior map (YAML, schemas/prior_map.py): a path, or a name in deploy/maps or "
+        "sim/worlds",
+        json_schema_extra={"file": "path"},
     )
     model: str = Field(
-        default="p3dx", description="robot parameter file: deploy/robots/<model>.yaml or a path"
+        default="p3dx",
+        description="robot parameter file: a name in deploy/robots (p3dx) or a path",
+        json_schema_extra={"file": "robot_model"},
     )
-    cameras: list[str] = Field(default=["*"], description="camera ids whose targets and coverage to take")
-    control_rate_hz: float = Field(default=10.0, gt=0, le=100)
-    lookup_timeout_s: float = Field(default=1.0, gt=0)
-    wander: Literal["explore", "random", "off"] = "explore"
-    goal_tolerance_m: float = Field(default=0.1, gt=0)
-    inflation_margin_m: float = Field(default=0.1, ge=0)
-    grid_resolution_m: float = Field(default=0.1, gt=0.01, le=0.5)
+    cameras: list[str] = Field(
+        default_factory=lambda: ["*"], description='camera ids whose targets and coverage to take ("*": all)'
+    )
+    control_rate_hz: float = Field(
+        default=10.0, gt=0, le=100, description="control loop rate", json_schema_extra={"unit": "Hz"}
+    )
+    lookup_timeout_s: float = Field(
+        default=1.0,
+        gt=0,
+        description="how long to wait for the mapping store's answer to a lookup",
+        json_schema_extra={"unit": "s"},
+    )
+    wander: Literal["explore", "random", "off"] = Field(
+        default=default_of(NavigatorConfig, "wander"),
+        description="without a goal: explore (seek what the cameras' tables lack), a random walk, or stand",
+    )
+    goal_tolerance_m: float = Field(
+        default=default_of(NavigatorConfig, "goal_tolerance_m"),
+        gt=0,
+        description="a goal is reached within this distance",
+        json_schema_extra={"unit": "m"},
+    )
+    inflation_margin_m: float = Field(
+        default=default_of(NavigatorConfig, "inflation_margin_m"),
+        ge=0,
+        description="planning keeps this far from the map's walls, beyond the robot's radius",
+        json_schema_extra={"unit": "m"},
+    )
+    grid_resolution_m: float = Field(
+        default=default_of(NavigatorConfig, "grid_resolution_m"),
+        gt=0.01,
+        le=0.5,
+        description="the planning grid's cell size",
+        json_schema_extra={"unit": "m"},
+    )
     probe_period_s: float = Field(
-        default=2.0, gt=0, description="ask the tables about visited floor this often"
+        default=2.0,
+        gt=0,
+        description="ask the tables about visited floor this often",
+        json_schema_extra={"unit": "s"},
     )
-    probes_per_period: int = Field(default=4, ge=0)
+    probes_per_period: int = Field(default=4, ge=0, description="visited floor points asked about each time")
+
+
+def core_config(robot_id: str, s: Settings) -> NavigatorConfig:
+    """The core's configuration from the settings."""
+    return NavigatorConfig(
+        robot_id=robot_id,
+        wander=s.wander,
+        goal_tolerance_m=s.goal_tolerance_m,
+        inflation_margin_m=s.inflation_margin_m,
+        grid_resolution_m=s.grid_resolution_m,
+    )
 
 
 def resolve_map(name_or_path: str) -> PriorMap:
@@ -78,13 +126,7 @@ class Navigator:
         self.ctx = ctx
         self.settings = settings
         self.robot_id = settings.robot_id or ctx.instance_id
-        config = NavigatorConfig(
-            robot_id=self.robot_id,
-            wander=settings.wander,
-            goal_tolerance_m=settings.goal_tolerance_m,
-            inflation_margin_m=settings.inflation_margin_m,
-            grid_resolution_m=settings.grid_resolution_m,
-        )
+        config = core_config(self.robot_id, settings)
         self.core = NavigatorCore(resolve_map(settings.map_file), robot_model(settings.model), config)
         keys = ctx.keys
         self.cmd_pub = ctx.publisher(keys.cmd_vel(self.robot_id), VelocityCommand, kind="command")

@@ -8,22 +8,46 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from pydantic import Field
+
 from services.recorder.record import DEFAULT_OUT_DIR, build_capture
 from services.runtime import ServiceContext, ServiceSettings
+from services.runtime.defaults import default_of
 
 STATUS_PERIOD_S = 1.0
 
 
 class Settings(ServiceSettings):
-    """Recorder settings (env: INTERCEPT_RECORDER_<FIELD>)."""
+    """Recorder settings: what to record, where, and when to start a new file."""
 
-    keys: list[str] = []  # key expressions; empty = everything under the prefix
-    out_dir: Path = DEFAULT_OUT_DIR
-    split_mb: float | None = 1024.0
-    split_s: float | None = None
-    deployment: str = "intercept"
-    attach: list[Path] = []  # prior map, robot parameter files
-    views: bool = True  # Foxglove image/pose channels
+    keys: list[str] = Field(
+        default_factory=list, description="key expressions to record; empty: everything under the prefix"
+    )
+    out_dir: Path = Field(default=DEFAULT_OUT_DIR, description="where the MCAP files go")
+    split_mb: float | None = Field(
+        default=1024.0,
+        gt=0,
+        description="start a new file after this much on disk; null: never",
+        json_schema_extra={"unit": "MB"},
+    )
+    split_s: float | None = Field(
+        default=default_of(build_capture, "split_s"),
+        gt=0,
+        description="start a new file after this long; null: never",
+        json_schema_extra={"unit": "s"},
+    )
+    deployment: str = Field(
+        default=default_of(build_capture, "deployment"),
+        description="first part of the file names, stored in the metadata",
+    )
+    attach: list[Path] = Field(
+        default_factory=list,
+        description="files stored in every part (prior map, robot parameter files)",
+        json_schema_extra={"file": "path"},
+    )
+    views: bool = Field(
+        default=default_of(build_capture, "views"), description="write the Foxglove image/pose channels too"
+    )
 
 
 def start(ctx: ServiceContext, settings: Settings) -> None:

@@ -8,5 +8,5 @@ from tests.default_config import default_settings, plain, snapshot
 
 
 def test_default_settings_are_the_recorded_ones(monkeypatch: pytest.MonkeyPatch) -> None:
-    settings = plain(default_settings("bridge", monkeypatch))
+    settings = plain(default_settings("bridge", monkeypatch, model="p3dx"))
     assert settings == snapshot("bridge")["settings"]

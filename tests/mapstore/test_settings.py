@@ -9,6 +9,6 @@ from tests.default_config import default_settings, plain, snapshot
 
 
 def test_default_settings_build_the_recorded_core_config(monkeypatch: pytest.MonkeyPatch) -> None:
-    settings = default_settings("mapstore", monkeypatch)
+    settings = default_settings("mapstore", monkeypatch, robot_model="p3dx")
     assert plain(settings) == snapshot("mapstore")["settings"]
     assert plain(core_config(settings)) == snapshot("mapstore")["core"]
