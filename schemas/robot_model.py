@@ -77,14 +77,22 @@ def load_robot_model(path: str | Path) -> RobotModel:
         return RobotModel.model_validate(yaml.safe_load(f))
 
 
-@cache
-def robot_model(name: str) -> RobotModel:
-    """The shipped parameter file for a model name (`p3dx`, `p2dx`, `p3dx-sh`) or a path to a file."""
+def robot_model_path(name: str, base_dir: Path | None = None) -> Path:
+    """The parameter file a model stands for: a name (`p3dx`: deploy/robots/p3dx.yaml) or a path to a
+    `.yaml` file (relative to `base_dir`, default the working directory). FileNotFoundError when none."""
     candidate = Path(name)
+    if base_dir is not None and not candidate.is_absolute():
+        candidate = base_dir / candidate
     if candidate.suffix in (".yaml", ".yml") and candidate.exists():
-        return load_robot_model(candidate)
+        return candidate
     path = ROBOTS_DIR / f"{name}.yaml"
     if not path.exists():
         known = ", ".join(sorted(p.stem for p in ROBOTS_DIR.glob("*.yaml")))
-        raise FileNotFoundError(f"no robot parameter file for model {name!r} (known: {known})")
-    return load_robot_model(path)
+        raise FileNotFoundError(f"no robot parameter file for model {name!r} (known: {known}; or a path)")
+    return path
+
+
+@cache
+def robot_model(name: str) -> RobotModel:
+    """The shipped parameter file for a model name (`p3dx`, `p2dx`, `p3dx-sh`) or a path to a file."""
+    return load_robot_model(robot_model_path(name))

@@ -18,6 +18,7 @@ from typing import Any
 from services.runtime.bus import Bus
 from services.runtime.config import BusConfig
 from services.runtime.context import ServiceContext
+from services.runtime.settings_check import SettingsProblem, load_checked
 
 SERVICE_NAMES = ("camera", "detector", "localizer", "mapstore", "navigator", "bridge", "console", "recorder")
 
@@ -60,10 +61,16 @@ def run_service(
     values: dict[str, Any] | None = None,
     bus_config: BusConfig | None = None,
 ) -> int:
-    """Run a service instance in this process until SIGINT/SIGTERM; returns the exit code."""
+    """Run a service instance in this process until SIGINT/SIGTERM; returns the exit code (2, after one line
+    per problem on stderr, when its settings are not valid or name a file it cannot read)."""
     adapter = load_adapter(name)
     service = getattr(adapter, "SERVICE", name)
-    settings = adapter.Settings.load(service, config_path, values)
+    try:
+        settings = load_checked(adapter.Settings, service, config_path, values)
+    except SettingsProblem as exc:  # before the bus: one line per problem, no traceback
+        for line in exc.lines:
+            print(f"{service} {instance_id}: {line}", file=sys.stderr, flush=True)
+        return 2
     bus = Bus(bus_config or BusConfig.from_env().with_identity(f"{service}-{instance_id}"))
     ctx = ServiceContext(service, instance_id, bus)
 

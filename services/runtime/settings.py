@@ -1,6 +1,8 @@
 """Typed service configuration: defaults that run, a YAML file on top, environment variables on top of that.
 
 A service `foo` reads `INTERCEPT_FOO_<FIELD>` (nested fields with `__`), e.g. `INTERCEPT_BRIDGE_PORT=...`.
+A setting without a default is required. settings_check.py turns what is wrong with a service's settings
+into one line per problem; settings_doc.py documents them.
 """
 
 from __future__ import annotations
@@ -23,6 +25,34 @@ class _YamlData(PydanticBaseSettingsSource):
         return dict(_yaml_data.get() or {})
 
 
+class SettingsFileError(ValueError):
+    """A settings or manifest file that cannot be used: missing, unreadable, not YAML, not a mapping. The
+    message is one line naming the file."""
+
+
+def read_yaml_mapping(path: str | Path) -> dict[str, Any]:
+    """The YAML mapping in the file at `path` (an empty file is an empty mapping); SettingsFileError else."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            loaded = yaml.safe_load(f)
+    except OSError as exc:
+        raise SettingsFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise SettingsFileError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise SettingsFileError(f"{path}: YAML syntax error{where}: {problem}") from None
+    if loaded is None:
+        return {}
+    if not isinstance(loaded, dict):
+        raise SettingsFileError(
+            f"{path}: must be a YAML mapping (setting: value), not a {type(loaded).__name__}"
+        )
+    return loaded
+
+
 class ServiceSettings(BaseSettings):
     """Base of every service's settings model."""
 
@@ -41,14 +71,13 @@ class ServiceSettings(BaseSettings):
 
     @classmethod
     def load(cls, service: str, path: str | Path | None = None, values: dict[str, Any] | None = None) -> Self:
-        """Settings from `values` (or the YAML file at `path`), with `INTERCEPT_<SERVICE>_*` env on top."""
+        """Settings from `values` (or the YAML file at `path`), with `INTERCEPT_<SERVICE>_*` env on top.
+
+        Raises SettingsFileError for a file that cannot be read as a YAML mapping, pydantic's ValidationError
+        (or pydantic-settings' SettingsError) for settings that are not valid."""
         data = dict(values or {})
         if path is not None:
-            with open(path, encoding="utf-8") as f:
-                loaded = yaml.safe_load(f) or {}
-            if not isinstance(loaded, dict):
-                raise ValueError(f"{path}: settings must be a YAML mapping")
-            data = {**loaded, **data}
+            data = {**read_yaml_mapping(path), **data}
         token = _yaml_data.set(data)
         try:
             return cls(_env_prefix=f"INTERCEPT_{service.upper().replace('-', '_')}_")
