@@ -35,7 +35,7 @@ processes:
   - name: mapstore
     service: mapstore
     id: main
-    config: {db_path: var/sim/samples.db}
+    config: {db_path: var/sim/samples.db, robot_model: p3dx}
   - name: console
     service: console
     id: main

@@ -20,6 +20,9 @@ from services.runtime.net import free_tcp_port, wait_for_port
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = REPO.parent / "shared" / "data"
+#: The simulator's paper world's prior map, and a localizer's required settings on it as environment variables.
+PAPER_MAP = str(REPO / "sim" / "worlds" / "paper.map.yaml")
+LOCALIZER_ENV = {"INTERCEPT_LOCALIZER_MAP_FILE": PAPER_MAP, "INTERCEPT_LOCALIZER_MODEL": "p3dx"}
 
 
 def free_port_number() -> int:

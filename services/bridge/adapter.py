@@ -1,4 +1,5 @@
-"""The bridge service: `intercept service bridge --id r1 [--config FILE]`.
+"""The bridge service: `intercept service bridge --id r1 --config FILE` (`model`, the robot's parameter
+file, is required).
 
 Publishes Odometry on `robot/<id>/odom` and Sonar on `robot/<id>/sonar` from each SIP, stamped at receipt;
 drives the robot from `robot/<id>/cmd_vel`, stops it when commands stop, obeys `robot/<id>/estop` and
@@ -35,7 +36,6 @@ class Settings(ServiceSettings):
         description="pyserial URL or device: /dev/ttyUSB0, socket://host:port",
     )
     model: str = Field(
-        default="p3dx",
         description="robot parameter file: a name in deploy/robots (p3dx) or a path; conversion factors, "
         "sonar table, limits",
         json_schema_extra={"file": "robot_model"},

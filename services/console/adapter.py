@@ -47,7 +47,8 @@ class Settings(ServiceSettings):
     )
     map_file: Path | None = Field(
         default=None,
-        description="the site's prior map to draw (YAML, schemas/prior_map.py): a path; null: no map",
+        description="the site's prior map to draw (YAML, schemas/prior_map.py): a path, relative to the "
+        "working directory; null: no map",
         json_schema_extra={"file": "path"},
     )
     jpeg_quality: int = Field(

@@ -1,4 +1,5 @@
-"""The localizer service: `intercept service localizer --id r1 [--config FILE]`.
+"""The localizer service: `intercept service localizer --id r1 --config FILE` (`map_file`, the site's prior
+map, and `model`, the robot's parameter file, are required).
 
 Subscribes `robot/<id>/odom` and `robot/<id>/sonar`, and every robot's `robot/*/pose` (the other robots
 are known bodies in the sonar's view: bodies.py); publishes a PoseEstimate on `robot/<id>/pose` after
@@ -10,7 +11,6 @@ from __future__ import annotations
 
 import json
 import threading
-from pathlib import Path
 from typing import Any, Literal
 
 from pydantic import Field
@@ -26,7 +26,6 @@ from services.runtime import ServiceContext, ServiceSettings
 from services.runtime.defaults import default_of, overrides_model
 
 SERVICE = "localizer"
-REPO = Path(__file__).resolve().parents[2]
 
 
 def _profiles_value(field: str) -> str:
@@ -42,12 +41,11 @@ class Settings(ServiceSettings):
     """Localizer settings: the site's map and robot, the filter profile and its overrides."""
 
     map_file: str = Field(
-        default=str(REPO / "sim/worlds/paper.map.yaml"),
-        description="the site's prior map (YAML, schemas/prior_map.py): a path",
+        description="the site's prior map (YAML, schemas/prior_map.py): a path, relative to the working "
+        "directory (no lookup by name)",
         json_schema_extra={"file": "path"},
     )
     model: str = Field(
-        default="p3dx",
         description="robot parameter file: a name in deploy/robots (p3dx) or a path",
         json_schema_extra={"file": "robot_model"},
     )

@@ -1,4 +1,5 @@
-"""Bus adapter of the mapping store: `intercept service mapstore --id main --config FILE`.
+"""Bus adapter of the mapping store: `intercept service mapstore --id main --config FILE` (`robot_model`, the
+robots' parameter file, is required).
 
 Subscribes to detections (one camera, a list, or all via a wildcard), poses and odometry; every message is handed to
 the core in arrival order, batched per worker-queue drain: one SQLite commit per batch, THEN each accepted
@@ -55,7 +56,6 @@ class Settings(ServiceSettings):
         default_factory=lambda: ["all"], description='robot ids to pair with, or ["all"]'
     )
     robot_model: str = Field(
-        default="p3dx",
         description="robot parameter file giving the footprint of robots not in robot_models: a name in "
         "deploy/robots (p3dx) or a path",
         json_schema_extra={"file": "robot_model"},

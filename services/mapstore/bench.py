@@ -53,7 +53,7 @@ def _bus_lookup_ms(db: Path, uv: np.ndarray, n: int) -> float:
     endpoint = f"tcp/127.0.0.1:{port}"
     cli = [sys.executable, "-m", "services.cli", "--log-level", "WARNING"]
     cfg = db.with_suffix(".yaml")
-    cfg.write_text(yaml.safe_dump({"db_path": str(db)}), encoding="utf-8")
+    cfg.write_text(yaml.safe_dump({"db_path": str(db), "robot_model": "p3dx"}), encoding="utf-8")
     env = {**os.environ, **BusConfig(zenoh_connect=[endpoint]).child_env()}
     router = subprocess.Popen([*cli, "router", "--listen", endpoint], stdout=subprocess.DEVNULL)
     service = None

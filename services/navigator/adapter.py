@@ -1,4 +1,5 @@
-"""The navigator service: `intercept service navigator --id r1 [--config FILE]`.
+"""The navigator service: `intercept service navigator --id r1 --config FILE` (`map_file`, the site's prior
+map, and `model`, the robot's parameter file, are required).
 
 Subscribes the robot's pose, sonar, odometry and e-stop, targets from the configured cameras and their
 coverage; asks the mapping store (`map/<cam>/lookup`) to turn each target into a ground point; publishes
@@ -10,7 +11,6 @@ from __future__ import annotations
 
 import queue
 import threading
-from pathlib import Path
 from typing import Literal
 
 from pydantic import Field
@@ -27,14 +27,13 @@ from schemas.messages import (
     Target,
     VelocityCommand,
 )
-from schemas.prior_map import PriorMap, load_prior_map
+from schemas.prior_map import load_prior_map
 from schemas.robot_model import robot_model
 from services.navigator.core import NavigatorConfig, NavigatorCore
 from services.runtime import ServiceContext, ServiceSettings
 from services.runtime.defaults import default_of
 
 SERVICE = "navigator"
-REPO = Path(__file__).resolve().parents[2]
 
 
 class Settings(ServiceSettings):
@@ -42,13 +41,11 @@ class Settings(ServiceSettings):
 
     robot_id: str | None = Field(default=None, description="the robot's id on the bus; null: the instance id")
     map_file: str = Field(
-        default="paper",
-        description="the site's prior map (YAML, schemas/prior_map.py): a path, or a name in deploy/maps or "
-        "sim/worlds",
+        description="the site's prior map (YAML, schemas/prior_map.py): a path, relative to the working "
+        "directory (no lookup by name)",
         json_schema_extra={"file": "path"},
     )
     model: str = Field(
-        default="p3dx",
         description="robot parameter file: a name in deploy/robots (p3dx) or a path",
         json_schema_extra={"file": "robot_model"},
     )
@@ -107,18 +104,6 @@ def core_config(robot_id: str, s: Settings) -> NavigatorConfig:
     )
 
 
-def resolve_map(name_or_path: str) -> PriorMap:
-    """A prior map by path, or by name from deploy/maps/<name>.map.yaml or sim/worlds/<name>.map.yaml."""
-    path = Path(name_or_path)
-    if path.suffix in (".yaml", ".yml") and path.exists():
-        return load_prior_map(path)
-    for folder in (REPO / "deploy" / "maps", REPO / "sim" / "worlds"):
-        candidate = folder / f"{name_or_path}.map.yaml"
-        if candidate.exists():
-            return load_prior_map(candidate)
-    raise FileNotFoundError(f"no prior map {name_or_path!r} (a path, or a name in deploy/maps or sim/worlds)")
-
-
 class Navigator:
     """Worker-thread side: feeds the core, runs the control timer, publishes."""
 
@@ -127,7 +112,7 @@ class Navigator:
         self.settings = settings
         self.robot_id = settings.robot_id or ctx.instance_id
         config = core_config(self.robot_id, settings)
-        self.core = NavigatorCore(resolve_map(settings.map_file), robot_model(settings.model), config)
+        self.core = NavigatorCore(load_prior_map(settings.map_file), robot_model(settings.model), config)
         keys = ctx.keys
         self.cmd_pub = ctx.publisher(keys.cmd_vel(self.robot_id), VelocityCommand, kind="command")
         self.nav_pub = ctx.publisher(keys.nav(self.robot_id), NavigatorState)

@@ -48,7 +48,9 @@ def deployment(world: World, world_arg: str, seed: int, run_dir: Path) -> tuple[
             "run": ["sim", "--world", world_arg, "--seed", str(seed), "--port-base", str(robot_port),
                     "--http-port", str(http_port), "--connect", endpoint],
         },
-        {"name": "mapstore", "service": "mapstore", "id": "main", "config": {"db_path": str(run_dir / "samples.db")}},
+        {"name": "mapstore", "service": "mapstore", "id": "main",
+         "config": {"db_path": str(run_dir / "samples.db"), "robot_model": world.robots[0].model,
+                    "robot_models": {r.id: r.model for r in world.robots}}},
     ]  # fmt: skip
     for i, spec in enumerate(world.robots):
         procs += [

@@ -53,7 +53,7 @@ def _drive(bus: Bus, v_mps: float, duration_s: float, robot_id: str = ROBOT) -> 
 
 
 def _start_bridge(start_service, url: str):
-    return start_service("bridge", ROBOT, config={"port": url, "backoff_max_s": 1.0})
+    return start_service("bridge", ROBOT, config={"port": url, "model": "p3dx", "backoff_max_s": 1.0})
 
 
 @pytest.mark.parametrize("transport", ["tcp", "pty"])

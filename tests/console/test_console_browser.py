@@ -75,7 +75,7 @@ def robot_link(router, start_service, tmp_path):
     )
     try:
         assert wait_for_port(port, 20.0), "the simulator's ARCOS port did not open"
-        start_service("bridge", "r1", config={"port": f"socket://127.0.0.1:{port}"})
+        start_service("bridge", "r1", config={"port": f"socket://127.0.0.1:{port}", "model": "p3dx"})
         yield
     finally:
         sim.terminate()

@@ -9,7 +9,7 @@ import time
 from schemas.messages import Health, Target
 from services.runtime import Bus, BusConfig
 from tests.deploy.conftest import start_router, stop
-from tests.support import REPO, child_env, free_port_number, intercept_argv, wait_for
+from tests.support import LOCALIZER_ENV, REPO, child_env, free_port_number, intercept_argv, wait_for
 
 IDENTITIES = "localizer-r1,navigator-r1,console-main,alarm-siren1,camera-cam0"
 
@@ -53,7 +53,7 @@ def test_certificates_from_intercept_deploy_work_end_to_end(tmp_path) -> None:
         str(tls),
     )
     router = start_router(cfg, port, tmp_path / "router.log")
-    env = child_env(endpoint, {"INTERCEPT_TLS_DIR": str(tls)})
+    env = child_env(endpoint, {"INTERCEPT_TLS_DIR": str(tls), **LOCALIZER_ENV})
     log = open(tmp_path / "localizer.log", "ab")  # noqa: SIM115 - owned by the process
     service = subprocess.Popen(
         intercept_argv("service", "localizer", "--id", "r1"), cwd=REPO, env=env, stdout=log, stderr=log

@@ -9,7 +9,7 @@ import subprocess
 import pytest
 
 from services.runtime.security import InsecureError, check_transport, is_loopback
-from tests.support import REPO, child_env, free_port_number, intercept_argv
+from tests.support import LOCALIZER_ENV, REPO, child_env, free_port_number, intercept_argv
 
 # TEST-NET-1 (RFC 5737): never routed. The refusal happens before any connection attempt.
 OFF_HOST = "tcp/192.0.2.1:7447"
@@ -35,7 +35,7 @@ def test_plain_endpoint_off_loopback_is_refused_unless_insecure_is_explicit() ->
 
 
 def test_service_refuses_to_start_on_a_plain_off_host_endpoint() -> None:
-    env = child_env("tcp/127.0.0.1:1", {"INTERCEPT_ZENOH_CONNECT": json.dumps([OFF_HOST])})
+    env = child_env("tcp/127.0.0.1:1", {"INTERCEPT_ZENOH_CONNECT": json.dumps([OFF_HOST]), **LOCALIZER_ENV})
     proc = subprocess.run(
         intercept_argv("service", "localizer", "--id", "r1"),
         cwd=REPO,
@@ -57,7 +57,7 @@ def test_router_refuses_to_listen_on_all_interfaces_without_tls() -> None:
 
 
 def test_service_on_loopback_says_once_that_it_runs_insecure(start_service) -> None:
-    sp = start_service("localizer", "r1")
+    sp = start_service("localizer", "r1", env=LOCALIZER_ENV)
     lines = [line for line in sp.log().splitlines() if "insecure mode" in line]
     assert len(lines) == 1, sp.log()[-2000:]
     assert "loopback only" in lines[0]

@@ -16,7 +16,7 @@ from services.deploy.certs import make_certs
 from services.deploy.site import router_config, write_json5
 from services.runtime import Bus, BusConfig
 from tests.deploy.conftest import stop
-from tests.support import REPO, free_port_number, intercept_argv, wait_for
+from tests.support import PAPER_MAP, REPO, free_port_number, intercept_argv, wait_for
 
 IDENTITIES = ["localizer-r1", "console-main"]
 
@@ -34,7 +34,12 @@ def test_launcher_runs_services_under_their_identities_and_restarts_a_killed_one
         "bus": {"connect": [endpoint], "tls_dir": str(tls)},
         "processes": [
             {"name": "router", "run": ["router", "--config", str(router_cfg)], "restart": "always"},
-            {"name": "localizer-r1", "service": "localizer", "id": "r1", "config": {}},
+            {
+                "name": "localizer-r1",
+                "service": "localizer",
+                "id": "r1",
+                "config": {"map_file": PAPER_MAP, "model": "p3dx"},
+            },
         ],
     }
     path = tmp_path / "manifest.yaml"

@@ -16,6 +16,7 @@ def test_localizer_service_publishes_poses_clouds_and_a_localization_event(bus, 
     save_prior_map(ROOM, map_file)
     config = {
         "map_file": str(map_file),
+        "model": "p3dx",
         "table_cache_dir": str(tmp_path / "cache"),
         "profile": "default",
         "particles_period_s": 0.2,

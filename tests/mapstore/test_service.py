@@ -33,7 +33,12 @@ def _wait_ready(bus) -> None:
 
 
 def _config(tmp_path):
-    return {"db_path": str(tmp_path / "samples.db"), "refit_period_s": 0.3, "coverage_period_s": 0.3}
+    return {
+        "db_path": str(tmp_path / "samples.db"),
+        "robot_model": "p3dx",
+        "refit_period_s": 0.3,
+        "coverage_period_s": 0.3,
+    }
 
 
 def test_service_acknowledges_stored_samples_answers_lookups_and_publishes_coverage(

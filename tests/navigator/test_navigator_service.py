@@ -62,7 +62,11 @@ def test_navigator_service_turns_targets_into_goals_and_commands(
     bus.subscribe(bus.keys.event("*"), Event, events)
     bus.subscribe(bus.keys.cmd_vel("r1"), VelocityCommand, cmds)
     bus.subscribe(bus.keys.nav("r1"), NavigatorState, states)
-    start_service("navigator", "r1", config={"map_file": str(map_path), "cameras": ["cam0"], "wander": "off"})
+    start_service(
+        "navigator",
+        "r1",
+        config={"map_file": str(map_path), "model": "p3dx", "cameras": ["cam0"], "wander": "off"},
+    )
 
     body = KinematicRobot(ROBOT, ROOMS, (1.0, 1.0, 0.0))
     stop = threading.Event()

@@ -14,20 +14,18 @@ from schemas.messages import Event, Health, Message, Odometry
 from services.runtime import Bus
 from tests.runtime.examples import example_messages
 from tests.runtime.test_contract import natural_key
-from tests.support import REPO, wait_for
-
-PAPER_MAP = str(REPO / "sim" / "worlds" / "paper.map.yaml")
+from tests.support import PAPER_MAP, wait_for
 
 
 def _configs(tmp_path) -> dict[str, dict]:
     """A configuration that runs, per service (no hardware: the bridge points at a port nothing serves)."""
     return {
-        "bridge": {"port": "socket://127.0.0.1:9"},
+        "bridge": {"port": "socket://127.0.0.1:9", "model": "p3dx"},
         "console": {"port": 0, "map_file": PAPER_MAP},
         "detector": {"robots": ["r1"]},
-        "localizer": {"map_file": PAPER_MAP},
-        "mapstore": {"db_path": str(tmp_path / "samples.db")},
-        "navigator": {"map_file": PAPER_MAP},
+        "localizer": {"map_file": PAPER_MAP, "model": "p3dx"},
+        "mapstore": {"db_path": str(tmp_path / "samples.db"), "robot_model": "p3dx"},
+        "navigator": {"map_file": PAPER_MAP, "model": "p3dx"},
     }
 
 

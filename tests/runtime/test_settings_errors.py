@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from tests.support import REPO, child_env, intercept_argv
+from tests.support import PAPER_MAP, REPO, child_env, intercept_argv
 
 #: A bus endpoint nothing listens on: a service that got past its settings would wait for it (10 s).
 NOWHERE = "tcp/127.0.0.1:9"
@@ -66,14 +66,14 @@ def run_service(
         ),
         (
             "localizer",
-            {"overrides": {"n_particles": 5}},
+            {"map_file": PAPER_MAP, "model": "p3dx", "overrides": {"n_particles": 5}},
             None,
             "localizer t: setting overrides.n_particles = 5: Input should be greater than or equal to 10 "
             "(the config file or INTERCEPT_LOCALIZER_OVERRIDES__N_PARTICLES)",
         ),
         (
             "localizer",
-            {"overrides": {"sonar_sett": "all"}},
+            {"map_file": PAPER_MAP, "model": "p3dx", "overrides": {"sonar_sett": "all"}},
             None,
             "localizer t: unknown setting overrides.sonar_sett (did you mean overrides.sonar_set?)",
         ),
@@ -129,3 +129,84 @@ def test_a_missing_config_file_is_one_line_naming_it(tmp_path: Path) -> None:
     assert proc.stderr.decode().splitlines() == [
         f"console t: {missing}: cannot read: No such file or directory"
     ]
+
+
+REQUIRED_FILES = [  # (service, settings given, the required setting left out)
+    ("localizer", {"model": "p3dx"}, "map_file"),
+    ("localizer", {"map_file": PAPER_MAP}, "model"),
+    ("navigator", {"model": "p3dx"}, "map_file"),
+    ("navigator", {"map_file": PAPER_MAP}, "model"),
+    ("bridge", {}, "model"),
+    ("mapstore", {}, "robot_model"),
+]
+
+
+@pytest.mark.parametrize(("service", "given", "missing"), REQUIRED_FILES)
+def test_a_service_started_without_a_file_it_needs_names_the_setting(
+    tmp_path: Path, service: str, given: dict, missing: str
+) -> None:
+    code, lines, elapsed = run_service(tmp_path, service, given)
+    env = f"INTERCEPT_{service.upper()}_{missing.upper()}"
+    assert code == 2
+    assert lines == [f"{service} t: setting {missing} is required (set it in the config file or {env})"]
+    assert elapsed < 2.0
+
+
+def test_a_localizer_started_with_no_settings_names_both_files() -> None:
+    proc = subprocess.run(
+        intercept_argv("service", "localizer", "--id", "r1"),
+        cwd=REPO,
+        env={k: v for k, v in child_env(NOWHERE).items() if not k.startswith("INTERCEPT_LOCALIZER_")},
+        capture_output=True,
+        timeout=30,
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.decode().splitlines() == [
+        "localizer r1: setting map_file is required (set it in the config file or INTERCEPT_LOCALIZER_MAP_FILE)",
+        "localizer r1: setting model is required (set it in the config file or INTERCEPT_LOCALIZER_MODEL)",
+    ]
+
+
+@pytest.mark.parametrize(
+    ("service", "settings", "line"),
+    [
+        (
+            "localizer",
+            {"map_file": "{tmp}/site.map.yaml", "model": "p3dx"},
+            "localizer t: setting map_file: cannot read {tmp}/site.map.yaml: No such file or directory "
+            "(the config file or INTERCEPT_LOCALIZER_MAP_FILE)",
+        ),
+        (
+            "navigator",
+            {"map_file": "{tmp}", "model": "p3dx"},  # a directory: not a file it can read
+            "navigator t: setting map_file: cannot read {tmp}: Is a directory "
+            "(the config file or INTERCEPT_NAVIGATOR_MAP_FILE)",
+        ),
+        (
+            "console",
+            {"map_file": "{tmp}/site.map.yaml"},
+            "console t: setting map_file: cannot read {tmp}/site.map.yaml: No such file or directory "
+            "(the config file or INTERCEPT_CONSOLE_MAP_FILE)",
+        ),
+        (
+            "bridge",
+            {"model": "p9dx"},
+            "bridge t: setting model: no robot parameter file for model 'p9dx' (known: p2dx, p3dx, p3dx-sh; "
+            "or a path) (the config file or INTERCEPT_BRIDGE_MODEL)",
+        ),
+        (
+            "mapstore",
+            {"robot_model": "p3dx", "robot_models": {"r2": "{tmp}/r2.yaml"}},
+            "mapstore t: setting robot_models: no robot parameter file for model '{tmp}/r2.yaml' (known: p2dx, "
+            "p3dx, p3dx-sh; or a path) (the config file or INTERCEPT_MAPSTORE_ROBOT_MODELS)",
+        ),
+    ],
+)
+def test_a_file_a_setting_names_that_cannot_be_read_is_one_line_naming_setting_and_path(
+    tmp_path: Path, service: str, settings: dict, line: str
+) -> None:
+    given = yaml.safe_load(yaml.safe_dump(settings).replace("{tmp}", str(tmp_path)))
+    code, lines, elapsed = run_service(tmp_path, service, given)
+    assert code == 2
+    assert lines == [line.replace("{tmp}", str(tmp_path))]
+    assert elapsed < 2.0

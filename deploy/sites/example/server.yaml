@@ -10,7 +10,7 @@ processes:
   - name: mapstore
     service: mapstore
     id: main
-    config: {db_path: /var/lib/intercept/samples.db}
+    config: {db_path: /var/lib/intercept/samples.db, robot_model: p3dx}
   - name: console
     service: console
     id: main
