@@ -99,6 +99,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     dp.add_argument("args", nargs=argparse.REMAINDER, help="`intercept deploy --help`")
 
+    cf = sub.add_parser("config", help="services' settings: show, check a manifest's, write the reference")
+    cf.add_argument("args", nargs=argparse.REMAINDER, help="`intercept config --help`")
+
     for name in ("record", "replay"):
         r = sub.add_parser(name, help=f"{name} bus traffic (MCAP)")
         r.add_argument("args", nargs=argparse.REMAINDER)
@@ -258,11 +261,16 @@ def _deploy(args: argparse.Namespace) -> int:
     return _call_part(_PART_COMMANDS["deploy"], args.args)
 
 
+def _config(args: argparse.Namespace) -> int:
+    return _call_part(_PART_COMMANDS["config"], args.args)
+
+
 _PART_COMMANDS = {
     "sim": "sim.cli",
     "record": "services.recorder.record",
     "replay": "services.recorder.replay",
     "deploy": "services.deploy.cli",
+    "config": "services.runtime.config_cli",
 }
 
 
@@ -292,4 +300,5 @@ _COMMANDS = {
     "record": _record,
     "replay": _replay,
     "deploy": _deploy,
+    "config": _config,
 }

@@ -74,28 +74,31 @@ def _source_line(text: str, service: str) -> str:
     return f"setting {name}: {env_name(service, [name])} is not valid JSON for it"
 
 
-def validation_lines(exc: ValidationError, model: type[BaseModel], service: str) -> list[str]:
-    """One line per error of a settings model's validation."""
-    return [_error_line(error, model, service) for error in exc.errors()]
+def validation_lines(
+    exc: ValidationError, model: type[BaseModel], service: str | None, noun: str = "setting"
+) -> list[str]:
+    """One line per error of a model's validation: a service's settings (naming the environment variable
+    of each), or, with `service` None, another file's model such as a manifest (`noun` "field")."""
+    return [_error_line(error, model, service, noun) for error in exc.errors()]
 
 
-def _error_line(error: dict[str, Any], model: type[BaseModel], service: str) -> str:
+def _error_line(error: dict[str, Any], model: type[BaseModel], service: str | None, noun: str) -> str:
     loc = tuple(error["loc"])
     unknown = error["type"] == "extra_forbidden" and bool(loc)
     names, fields_only, owner, env_path = _setting_path(model, loc[:-1] if unknown else loc)
-    env = env_name(service, env_path) if env_path else None
-    where = f"the config file or {env}" if env else "the config file"
+    env = env_name(service, env_path) if env_path and service is not None else None
     if unknown:
         known = list(owner.model_fields) if owner is not None else []
         close = difflib.get_close_matches(str(loc[-1]), known, n=1)
         hint = f" (did you mean {'.'.join([*names, close[0]])}?)" if close else ""
-        return f"unknown setting {'.'.join([*names, str(loc[-1])])}{hint}"
+        return f"unknown {noun} {'.'.join([*names, str(loc[-1])])}{hint}"
     dotted = ".".join(names)
     if error["type"] == "missing" and fields_only:
-        return f"setting {dotted} is required (set it in {where})"
+        return f"{noun} {dotted} is required" + (f" (set it in the config file or {env})" if env else "")
     value = None if error["type"] == "missing" else _short(error.get("input"))
     shown = f" = {value}" if value is not None else ""
-    return f"setting {dotted}{shown}: {error['msg']} ({where})"
+    where = f" (the config file or {env})" if env else ""
+    return f"{noun} {dotted}{shown}: {error['msg']}{where}"
 
 
 def _setting_path(
