@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: run test bench eval lint fmt schemas clean setup
+.PHONY: run test bench eval lint fmt schemas parameters clean setup
 
 setup: $(STAMP)
 
@@ -42,6 +42,10 @@ fmt: $(STAMP)
 ## Re-export the JSON Schemas committed under schemas/json/.
 schemas: $(STAMP)
 	$(VENV)/bin/intercept schemas export schemas/json
+
+## Re-generate the services' settings reference committed as deploy/PARAMETERS.md.
+parameters: $(STAMP)
+	$(VENV)/bin/intercept config reference deploy/PARAMETERS.md
 
 clean:
 	rm -rf $(VENV) .pytest_cache build *.egg-info

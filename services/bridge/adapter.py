@@ -50,7 +50,8 @@ class Settings(ServiceSettings):
     switch_baud: int | None = Field(
         default=default_of(ArcosLink, "switch_baud"),
         gt=0,
-        description="serial devices only: HOSTBAUD to this rate if CONFIG allows; null: stay at baud",
+        description="serial devices only: after connecting at baud, HOSTBAUD to this rate if CONFIG says "
+        "autobaud = 2 (as ARIA does), back to baud if no packet comes at it; null: stay at baud",
         json_schema_extra={"unit": "baud"},
     )
     max_v_mps: float = Field(
@@ -79,11 +80,11 @@ class Settings(ServiceSettings):
     )
     drive: Literal["vel_rvel", "vel2"] = Field(
         default=default_of(core.CommandSchedule, "mode"),
-        description="VEL (mm/s) + RVEL (deg/s), or VEL2 (wheel speeds)",
+        description="VEL (mm/s) + RVEL (deg/s), or VEL2 (wheel speeds in 20 mm/s units)",
     )
     hard_stop: bool = Field(
         default=default_of(core.CommandSchedule, "hard_stop"),
-        description="a timeout or e-stop stop sends ESTOP first (no deceleration ramp)",
+        description="a timeout or e-stop stop sends ESTOP (55, no deceleration ramp) before the zero velocities",
     )
     control_period_s: float = Field(
         default=0.02,

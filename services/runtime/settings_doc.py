@@ -45,7 +45,7 @@ class SettingDoc:
     def default_shown(self) -> str:
         """The default as the tables show it: `required`, the default_text, or the value as JSON."""
         if self.required:
-            return REQUIRED
+            return REQUIRED if self.env is not None else f"{REQUIRED} in each item"
         if self.default_text is not None:
             return self.default_text
         return json.dumps(self.default)
@@ -195,7 +195,8 @@ def _first_line(text: str | None) -> str:
 
 
 def _cell(text: str) -> str:
-    return text.replace("|", "\\|").replace("\n", " ")
+    """Plain text in a Markdown table cell: pipes escaped, `<` not taken for HTML."""
+    return text.replace("|", "\\|").replace("<", "&lt;").replace("\n", " ")
 
 
 def reference_markdown(services: tuple[str, ...]) -> str:
@@ -228,7 +229,9 @@ def reference_markdown(services: tuple[str, ...]) -> str:
             "| --- | --- | --- | --- | --- | --- |",
         ]
         for d in setting_docs(model, service):
-            default = "**required**" if d.required else _code(d.default_shown())
+            default = _code(d.default_shown())
+            if d.required:
+                default = "**required**" + (" in each item" if d.env is None else "")
             if d.default_text is not None:
                 default = _cell(d.default_text)
             out.append(
@@ -239,4 +242,5 @@ def reference_markdown(services: tuple[str, ...]) -> str:
 
 
 def _code(text: str) -> str:
-    return f"`{_cell(text)}`" if text else ""
+    """Code in a Markdown table cell (pipes escaped; inside backticks `<` is literal)."""
+    return "`" + text.replace("|", "\\|").replace("\n", " ") + "`" if text else ""
