@@ -2,7 +2,7 @@
 (`run_service`: exit 2 before the bus is opened) and for `intercept config check MANIFEST`.
 
     setting map_file is required (set it in the config file or INTERCEPT_LOCALIZER_MAP_FILE)
-    setting port = 70000: Input should be less than or equal to 65535 (the config file or INTERCEPT_CONSOLE_PORT)
+    setting port = 70000: Input should be less than or equal to 65535 (the config file or INTERCEPT_...)
     unknown setting prot (did you mean port?)
     setting map_file: cannot read site.map.yaml: No such file or directory (the config file or INTERCEPT_...)
 
@@ -16,8 +16,6 @@ import contextlib
 import difflib
 import os
 import re
-import types
-import typing
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -27,7 +25,7 @@ from pydantic_settings import SettingsError as PydanticSettingsError
 
 from schemas.robot_model import robot_model_path
 from services.runtime.settings import ServiceSettings, SettingsFileError
-from services.runtime.settings_doc import env_name, extra
+from services.runtime.settings_doc import env_name, extra, item_model, nested_model
 
 
 class SettingsProblem(Exception):
@@ -78,7 +76,7 @@ def validation_lines(
     exc: ValidationError, model: type[BaseModel], service: str | None, noun: str = "setting"
 ) -> list[str]:
     """One line per error of a model's validation: a service's settings (naming the environment variable
-    of each), or, with `service` None, another file's model such as a manifest (`noun` "field")."""
+    of each), or, with `service` None, another file's model such as a manifest (`noun` "manifest field")."""
     return [_error_line(error, model, service, noun) for error in exc.errors()]
 
 
@@ -120,7 +118,7 @@ def _setting_path(
                 names.append(part)
                 if fields_only:
                     env_path.append(part)
-                current, items = _model_in(annotation), _item_model(annotation)
+                current, items = nested_model(annotation), item_model(annotation)
             # anything else at a model is a union member's tag
             continue
         if isinstance(part, int):
@@ -135,23 +133,6 @@ def _setting_path(
 
 def _is_union_tag(part: str) -> bool:
     return "[" in part or part in ("int", "float", "str", "bool", "none", "list", "dict", "tuple")
-
-
-def _model_in(annotation: Any) -> type[BaseModel] | None:
-    """The model a field holds (also when optional), or None."""
-    args = [a for a in typing.get_args(annotation) if a is not type(None)]
-    if typing.get_origin(annotation) in (typing.Union, types.UnionType) and len(args) == 1:
-        annotation = args[0]
-    return annotation if isinstance(annotation, type) and issubclass(annotation, BaseModel) else None
-
-
-def _item_model(annotation: Any) -> type[BaseModel] | None:
-    """The model of a list's items (`list[ZoneSetting]`), or None."""
-    if typing.get_origin(annotation) in (list, tuple):
-        args = typing.get_args(annotation)
-        if len(args) == 1 or (len(args) == 2 and args[1] is Ellipsis):
-            return _model_in(args[0])
-    return None
 
 
 def _short(value: object, limit: int = 60) -> str | None:

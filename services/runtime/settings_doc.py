@@ -74,12 +74,12 @@ def setting_docs(model: type[BaseModel], service: str) -> list[SettingDoc]:
 def _walk(model: type[BaseModel], service: str, path: list[str], env: bool) -> typing.Iterator[SettingDoc]:
     for name, info in model.model_fields.items():
         here = [*path, name]
-        nested = _model_of(info.annotation)
+        nested = nested_model(info.annotation)
         if nested is not None:  # a nested model: its fields, not the container
             yield from _walk(nested, service, here, env)
             continue
         yield _doc(info, service, here, env)
-        item = _list_item_model(info.annotation)
+        item = item_model(info.annotation)
         if item is not None:  # a list of models: the list, then its items' fields
             yield from _walk(item, service, [*here[:-1], here[-1] + "[]"], env=False)
 
@@ -101,17 +101,20 @@ def _doc(info: FieldInfo, service: str, path: list[str], env: bool) -> SettingDo
     )
 
 
-def _model_of(annotation: Any) -> type[BaseModel] | None:
-    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
-        return annotation
-    return None
+def nested_model(annotation: Any) -> type[BaseModel] | None:
+    """The model a field holds (also when optional), or None."""
+    args = [a for a in typing.get_args(annotation) if a is not type(None)]
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType) and len(args) == 1:
+        annotation = args[0]
+    return annotation if isinstance(annotation, type) and issubclass(annotation, BaseModel) else None
 
 
-def _list_item_model(annotation: Any) -> type[BaseModel] | None:
+def item_model(annotation: Any) -> type[BaseModel] | None:
+    """The model of a list's items (`list[ZoneSetting]`), or None."""
     if typing.get_origin(annotation) in (list, tuple):
         args = typing.get_args(annotation)
         if len(args) == 1 or (len(args) == 2 and args[1] is Ellipsis):
-            return _model_of(args[0])
+            return nested_model(args[0])
     return None
 
 
@@ -157,7 +160,9 @@ def bounds_text(info: FieldInfo) -> str:
 
 
 def _settings_model(service: str) -> type[BaseModel]:
-    from services.runtime.service import load_adapter
+    from services.runtime.service import (
+        load_adapter,
+    )  # here: service.py imports settings_check, which imports this
 
     return load_adapter(service).Settings
 
