@@ -18,6 +18,7 @@ from typing import Any
 from services.runtime.bus import Bus
 from services.runtime.config import BusConfig
 from services.runtime.context import ServiceContext
+from services.runtime.settings_check import SettingsProblem, load_checked
 
 SERVICE_NAMES = ("camera", "detector", "localizer", "mapstore", "navigator", "bridge", "console", "recorder")
 
@@ -61,11 +62,17 @@ def run_service(
     bus_config: BusConfig | None = None,
     digest_only: bool = False,
 ) -> int:
-    """Run a service instance in this process until SIGINT/SIGTERM; returns the exit code. With
+    """Run a service instance in this process until SIGINT/SIGTERM; returns the exit code (2, after one line
+    per problem on stderr, when its settings are not valid or name a file it cannot read). With
     `digest_only`, print the digest of the settings it would run with and return."""
     adapter = load_adapter(name)
     service = getattr(adapter, "SERVICE", name)
-    settings = adapter.Settings.load(service, config_path, values)
+    try:
+        settings = load_checked(adapter.Settings, service, config_path, values)
+    except SettingsProblem as exc:  # before the bus: one line per problem, no traceback
+        for line in exc.lines:
+            print(f"{service} {instance_id}: {line}", file=sys.stderr, flush=True)
+        return 2
     if digest_only:
         print(settings.digest())
         return 0

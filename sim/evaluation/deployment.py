@@ -93,5 +93,8 @@ def mission_instances(
     for cam in world.cameras:
         add("camera", cam.id, {"source": camera_url(cam.id)})
         add("detector", cam.id, {"robots": robots})
-    add("mapstore", "main", {"db_path": str(db_path)})
+    store: dict[str, Any] = {"db_path": str(db_path)}
+    if any(r.model != templates["mapstore"].get("robot_model") for r in world.robots):
+        store["robot_models"] = {r.id: r.model for r in world.robots}
+    add("mapstore", "main", store)
     return out
