@@ -139,7 +139,7 @@ def test_bridge_adapter_runs_on_an_in_process_stream_and_a_virtual_clock(
         wait_for(lambda: ctx.run_pending() >= 0 and done(), 10.0, what, interval_s=0.01)
 
     try:
-        adapter.start(ctx, adapter.Settings.load("bridge", values={"port": URL}))
+        adapter.start(ctx, adapter.Settings.load("bridge", values={"port": URL, "model": "p3dx"}))
         run(1.0)
         assert robot.open_links == 1 and robot.motors_enabled and robot.sonar_enabled  # handshake done
         wait_for(lambda: any(e.kind == EventKind.ROBOT_OK for e in events.all()), 5.0, "ROBOT_OK")

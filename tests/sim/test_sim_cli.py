@@ -10,7 +10,8 @@ import time
 import cv2
 
 from schemas.messages import TruthPeople, TruthRobot
-from sim import bench, cli
+from sim import cli
+from sim.bench import simulator as bench
 from sim.world import load_world
 from tests.sim.arcos_client import cmd_int, connect_and_open, decode_sip
 from tests.support import free_port_base
