@@ -223,6 +223,7 @@ class LockstepHub:
         self.contexts: list[ServiceContext] = []
         self._entries: list[_Entry] = []
         self._match: dict[tuple[str, str], bool] = {}
+        self._subscribers: dict[str, list[_Entry]] = {}  # key -> matching subscriptions (cleared on change)
 
     # ------------------------------------------------------------------ parts
     def bus(self, identity: str) -> LockstepBus:
@@ -245,10 +246,12 @@ class LockstepHub:
     # ------------------------------------------------------------------ delivery
     def _add(self, entry: _Entry) -> None:
         self._entries.append(entry)
+        self._subscribers.clear()
 
     def _remove(self, entry: _Entry) -> None:
         if entry in self._entries:
             self._entries.remove(entry)
+            self._subscribers.clear()
 
     def _matches(self, entry: _Entry, key: str) -> bool:
         pair = (entry.key_expr, key)
@@ -259,9 +262,12 @@ class LockstepHub:
 
     def deliver(self, key: str, payload: bytes) -> None:
         """Hand a put to every matching subscription, in declaration order."""
-        for entry in list(self._entries):
-            if entry.kind == "sub" and self._matches(entry, key):
-                entry.callback(key, payload)  # type: ignore[misc]
+        subscribers = self._subscribers.get(key)
+        if subscribers is None:
+            subscribers = [e for e in self._entries if e.kind == "sub" and self._matches(e, key)]
+            self._subscribers[key] = subscribers
+        for entry in subscribers:
+            entry.callback(key, payload)  # type: ignore[misc]
 
     def query(self, key_expr: str, payload: bytes) -> list[LockstepQuery]:
         """Run every matching queryable on a query; the answered queries."""
