@@ -94,6 +94,7 @@ class TargetResult:
     miss_px: float = 0.0  # how far the robot's silhouette was from the clicked pixel (0 when covered)
     converged_frac: float = 1.0  # share of the target's steps the robot's localizer said it was converged
     travelled_m: float = 0.0  # how far the robot really drove for it
+    first_goal_err_m: float | None = None  # true ground point to the first goal accepted for it (None: none)
 
 
 @dataclass
@@ -366,6 +367,14 @@ class Mission:
         elapsed = self.sim.t_s - t0
         x, y, _ = self.sim.true_pose(robot_id)
         covered, miss_px, seen_at = judge_arrival(self.sim, self._legend, robot_id, cam_id, pixel)
+        first_goal = next(
+            (
+                e.ground
+                for e in self.events[heard:]
+                if e.target_id == target.target_id and e.kind == EventKind.GOAL_ACCEPTED and e.ground
+            ),
+            None,
+        )
         return TargetResult(
             robot_id=robot_id,
             cam_id=cam_id,
@@ -381,6 +390,9 @@ class Mission:
             miss_px=miss_px,
             converged_frac=converged / steps if steps else 1.0,
             travelled_m=travelled_m,
+            first_goal_err_m=None
+            if first_goal is None
+            else math.hypot(first_goal[0] - ground[0], first_goal[1] - ground[1]),
         )
 
     # ---------------------------------------------------------------------------------------- measuring
@@ -600,6 +612,7 @@ def summarize(mission: Mission, clicks: dict, results: list[TargetResult], wall_
     ratios = [
         r.time_s / r.shortest_time_s for r in results if r.outcome == "reached" and r.shortest_time_s > 0
     ]
+    first_goal = [r.first_goal_err_m for r in results if r.first_goal_err_m is not None]
     per_camera = {}
     for cid, c in clicks.items():
         picks, both = mission.truth.picks[cid], mission.truth.picks_with_person[cid]
@@ -650,6 +663,8 @@ def summarize(mission: Mission, clicks: dict, results: list[TargetResult], wall_
         "final_dist_m_median": _q(dists, 50),
         "final_dist_m_p95": _q(dists, 95),
         "time_ratio_median": _q(ratios, 50),
+        "first_goal_err_m_median": _q(first_goal, 50),
+        "first_goal_err_m_p95": _q(first_goal, 95),
         "coverage_frac": round(float(np.mean(np.isfinite(cat))), 4) if len(cat) else 0.0,
         "click_err_m_median": _q(cat, 50),
         "click_err_m_p95": _q(cat, 95),
@@ -685,6 +700,7 @@ def summarize(mission: Mission, clicks: dict, results: list[TargetResult], wall_
                 "miss_px": round(r.miss_px, 1) if math.isfinite(r.miss_px) else None,
                 "converged_frac": round(r.converged_frac, 3),
                 "travelled_m": round(r.travelled_m, 2),
+                "first_goal_err_m": None if r.first_goal_err_m is None else round(r.first_goal_err_m, 3),
             }
             for r in results
         ],
@@ -899,6 +915,19 @@ def _rate(tally: list[int]) -> float | None:
     return round(tally[1] / tally[0], 4) if tally[0] else None
 
 
+def worst_per_camera(runs: list[dict]) -> dict:
+    """Per camera, its worst seed for each table figure: what an average over seeds hides."""
+    out: dict[str, dict] = {}
+    for name in ("click_err_m_median", "click_err_m_p95", "confident_wrong_frac"):
+        for run in runs:
+            for cid, cam in run["per_camera"].items():
+                value = cam.get(name)
+                worst = out.setdefault(cid, {}).get(name)
+                if value is not None and (worst is None or value > worst["value"]):
+                    out[cid][name] = {"value": value, "seed": run["seed"]}
+    return out
+
+
 def aggregate(runs: list[dict]) -> dict:
     """Several seeds: the headline figures pooled over runs, and each run's own."""
     succ = [t["success"] for r in runs for t in r["target_results"]]
@@ -908,9 +937,18 @@ def aggregate(runs: list[dict]) -> dict:
         for t in r["target_results"]
         if t["outcome"] != "rejected" and t["final_dist_m"] is not None
     ]
+    first_goal = [
+        t["first_goal_err_m"]
+        for r in runs
+        for t in r["target_results"]
+        if t.get("first_goal_err_m") is not None
+    ]
     return {
         "world": runs[0]["world"],
         "seeds": [r["seed"] for r in runs],
+        "first_goal_err_m_median": _q(first_goal, 50),
+        "first_goal_err_m_p95": _q(first_goal, 95),
+        "worst_per_camera": worst_per_camera(runs),
         "targets": len(succ),
         "success_frac": _frac(succ),
         "final_dist_m_median": _q(dists, 50),
