@@ -290,6 +290,13 @@ class LookupReply(Message):
         description="pixel_to_ground, learnable: where the camera saw the robot (ground, metres) at the pixels "
         "nearest the query, nearest first: where to go to teach the table this pixel",
     )
+    err_est_m: float | None = Field(
+        default=None,
+        ge=0,
+        description="the table's own estimate of its error in the image region of the pixel (the query's, or "
+        "the answer's), metres: the median distance between its answers and fresh sightings there before it "
+        "learned them; null while it has too few",
+    )
 
 
 class Coverage(Message):
@@ -307,6 +314,14 @@ class Coverage(Message):
     )
     samples: int = Field(ge=0)
     covered_frac: float = Field(ge=0, le=1)
+    err_est_m: tuple[Annotated[float, Field(ge=0)] | None, ...] = Field(
+        default=(),
+        description="row-major cols x rows like quality: the table's own error estimate in each cell's image "
+        "region, metres (null: too few fresh sightings there)",
+    )
+    err_est_m_median: float | None = Field(
+        default=None, ge=0, description="the median of the regions' error estimates, metres"
+    )
 
 
 # ---------------------------------------------------------------------------------------------- navigation

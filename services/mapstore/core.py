@@ -136,6 +136,7 @@ class MapStore:
             if not all(math.isfinite(a) for a in (c.robot_x, c.robot_y, c.robot_theta, gx, gy)):
                 self.rejected["non_finite_pose"] += 1
                 continue
+            t.note_residual(c.u, c.v, (gx, gy))
             if t.inconsistent(c.u, c.v, (gx, gy)):
                 self.rejected["inconsistent_with_table"] += 1
                 continue
@@ -233,6 +234,10 @@ class MapStore:
         seen_near = ()
         if learnable and table is not None and req.direction == "pixel_to_ground":
             seen_near = table.seen_near_pixel(x, y)
+        err_est = None
+        if table is not None:
+            pixel = req.point if req.direction == "pixel_to_ground" else a.point
+            err_est = None if pixel is None else table.error.at(*pixel)
         return LookupReply(
             stamp_ns=req.stamp_ns,
             cam_id=req.cam_id,
@@ -247,6 +252,7 @@ class MapStore:
             learnable=learnable,
             seen=seen,
             seen_near=seen_near,
+            err_est_m=err_est,
         )
 
     def locate(self, x: float, y: float) -> list[Sighting]:
@@ -296,6 +302,8 @@ class MapStore:
             quality=tuple(float(a) for a in q),
             samples=t.samples,
             covered_frac=float(np.mean(q > 0)),
+            err_est_m=t.coverage_errors(),
+            err_est_m_median=t.error.overall(),
         )
 
 

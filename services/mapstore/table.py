@@ -24,6 +24,7 @@ import numpy as np
 
 from services.mapstore.buckets import BucketGrid
 from services.mapstore.direction import DirectionField, Footprint, near_edge_offset, near_edge_offsets
+from services.mapstore.error_estimate import ErrorConfig, ErrorEstimate
 from services.mapstore.fitted import FitConfig, FittedModel, fit_model, sigma_grid
 
 METHODS = ("buckets", "fitted")
@@ -55,6 +56,7 @@ class TableConfig:
     seen_cell_m: float = 0.25  # where the camera saw the robot's centre, on a ground grid of this cell …
     seen_radius_m: float = 0.75  # … is "seen" within this distance (the view reaches there)
     seen_near_n: int = 8  # a learnable answer names where the robot was seen at this many nearest pixels
+    error: ErrorConfig = ErrorConfig()  # the table's own error estimate from fresh sightings
 
 
 class Answer(NamedTuple):
@@ -99,6 +101,7 @@ class CameraTable:
         self._novel = 0  # samples since the last fit outside the fitted table's covered area
         # Ground cells (seen_cell_m) the robot's centre was seen in.
         self._seen_cells: set[tuple[int, int]] = set()
+        self.error = ErrorEstimate(width, height, cfg.error)
 
     # ------------------------------------------------------------------------------------ samples
     def _fp_index(self, fp: Footprint) -> int:
@@ -180,6 +183,23 @@ class CameraTable:
             new >= self.cfg.refit_max_new
             or self._novel >= self.cfg.refit_novel
             or (new >= self.cfg.refit_min_new and new >= self.cfg.refit_growth * self._fit_at)
+        )
+
+    def note_residual(self, u: float, v: float, ground: tuple[float, float]) -> None:
+        """Before a new sample is added: how far the table's answer at its pixel lies from its ground point
+        (a held-out residual for the error estimate; nothing while the table cannot answer there)."""
+        a = self.pixel_to_ground(u, v)
+        if a.known and a.point is not None:
+            self.error.note(u, v, math.hypot(a.point[0] - ground[0], a.point[1] - ground[1]))
+
+    def coverage_errors(self) -> tuple[float | None, ...]:
+        """The error estimate of each coverage cell's region, row-major like `coverage_grid`."""
+        k = self.cfg.coverage_cell_px
+        cols, rows = (self.width + k - 1) // k, (self.height + k - 1) // k
+        return tuple(
+            self.error.at(min((c + 0.5) * k, self.width - 1), min((r + 0.5) * k, self.height - 1))
+            for r in range(rows)
+            for c in range(cols)
         )
 
     def inconsistent(self, u: float, v: float, ground: tuple[float, float]) -> bool:
@@ -422,6 +442,7 @@ class CameraTable:
     def memory_bytes(self) -> int:
         """Bytes held by this table's arrays (fixed by image size and `reservoir_max`)."""
         n = self.buckets.memory_bytes() + self._res.nbytes + self._res_id.nbytes + self.direction.n.nbytes
+        n += self.error.memory_bytes()
         if self.fitted is not None:
             f = self.fitted
             for grid in (f.forward_res, f.inverse_res):

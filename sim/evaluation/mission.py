@@ -205,6 +205,7 @@ class Mission:
         self._stalled = dict.fromkeys(self.robot_ids, False)
         self.explored = dict.fromkeys(self.robot_ids, 0.0)
         self.samples: dict[str, int] = {}
+        self.err_est: dict[str, float | None] = {}  # the mapping store's own error estimate per camera
         self.events: list[Event] = []
         self._labels: dict[str, dict[int, np.ndarray]] = {c.id: {} for c in self.world.cameras}
         self.bus.subscribe(keys.pose("*"), PoseEstimate, self._on_pose)
@@ -240,6 +241,7 @@ class Mission:
 
     def _on_coverage(self, cov: Coverage, _key: str) -> None:
         self.samples[cov.cam_id] = cov.samples
+        self.err_est[cov.cam_id] = cov.err_est_m_median
 
     def _on_detections(self, det: Detections, _key: str) -> None:
         labels = self._labels.get(det.cam_id, {}).pop(det.stamp_ns, None)
@@ -620,6 +622,7 @@ def summarize(mission: Mission, clicks: dict, results: list[TargetResult], wall_
             "coverage_frac": round(c["default"]["coverage_frac"], 4),
             "click_err_m_median": c["default"]["click_err_m_median"],
             "click_err_m_p95": c["default"]["click_err_m_p95"],
+            "err_est_m": mission.err_est.get(cid),
             "click_err_buckets_m_median": c["buckets"]["click_err_m_median"],
             "click_err_buckets_m_p95": c["buckets"]["click_err_m_p95"],
             "coverage_buckets_frac": round(c["buckets"]["coverage_frac"], 4),
