@@ -2,8 +2,8 @@
 
 Before a new sighting is added, the table is asked for the ground point of the sighting's pixel; the distance
 to the sighting's own ground point is a held-out residual (the sample has never been part of the fit). Each
-region of the image keeps the last `window` residuals, and its estimate is their median: robust to the odd
-wrong sighting, and quick to follow when the table goes wrong there. The residual includes the sightings' own
+region of the image keeps the last `window` residuals since the table was last refitted, and its estimate is
+their median: robust to the odd wrong sighting, and quick to follow when the table goes wrong there. The residual includes the sightings' own
 noise (contact pixel, pose), so on a good table the estimate is a few centimetres, not zero.
 """
 
@@ -61,12 +61,29 @@ class ErrorEstimate:
             return None
         return float(np.median(self._window(region)))
 
+    def at_many(self, uv: np.ndarray) -> np.ndarray:
+        """The estimates at N pixels (N x 2), m; NaN where a region has too few residuals or off the image."""
+        medians = np.full(len(self._count), np.nan)
+        for r in np.nonzero(self._count >= self.cfg.min_residuals)[0]:
+            medians[r] = np.median(self._window(r))
+        uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+        inside = (uv[:, 0] >= 0) & (uv[:, 0] < self.width) & (uv[:, 1] >= 0) & (uv[:, 1] < self.height)
+        out = np.full(len(uv), np.nan)
+        k = self.cfg.region_px
+        cells = (uv[inside, 1] // k).astype(np.int64) * self.cols + (uv[inside, 0] // k).astype(np.int64)
+        out[inside] = medians[cells]
+        return out
+
     def overall(self) -> float | None:
         """The median over the regions that have an estimate, m (None when none has)."""
         ready = np.nonzero(self._count >= self.cfg.min_residuals)[0]
         if not len(ready):
             return None
         return float(np.median([np.median(self._window(r)) for r in ready]))
+
+    def reset(self) -> None:
+        """Forget every residual (the table was refitted: they measured the table it was)."""
+        self._count[:] = 0
 
     def memory_bytes(self) -> int:
         """Bytes held (fixed by the image size and the window)."""

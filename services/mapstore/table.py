@@ -57,6 +57,7 @@ class TableConfig:
     seen_radius_m: float = 0.75  # … is "seen" within this distance (the view reaches there)
     seen_near_n: int = 8  # a learnable answer names where the robot was seen at this many nearest pixels
     error: ErrorConfig = ErrorConfig()  # the table's own error estimate from fresh sightings
+    distrust_m: float = 0.3  # where that estimate exceeds this, no answer is firm (provisional at most)
 
 
 class Answer(NamedTuple):
@@ -188,7 +189,7 @@ class CameraTable:
     def note_residual(self, u: float, v: float, ground: tuple[float, float]) -> None:
         """Before a new sample is added: how far the table's answer at its pixel lies from its ground point
         (a held-out residual for the error estimate; nothing while the table cannot answer there)."""
-        a = self.pixel_to_ground(u, v)
+        a = self._pixel_to_ground(u, v)  # the table's own answer, trusted or not
         if a.known and a.point is not None:
             self.error.note(u, v, math.hypot(a.point[0] - ground[0], a.point[1] - ground[1]))
 
@@ -196,11 +197,11 @@ class CameraTable:
         """The error estimate of each coverage cell's region, row-major like `coverage_grid`."""
         k = self.cfg.coverage_cell_px
         cols, rows = (self.width + k - 1) // k, (self.height + k - 1) // k
-        return tuple(
-            self.error.at(min((c + 0.5) * k, self.width - 1), min((r + 0.5) * k, self.height - 1))
-            for r in range(rows)
-            for c in range(cols)
-        )
+        us = np.minimum((np.arange(cols) + 0.5) * k, self.width - 1)
+        vs = np.minimum((np.arange(rows) + 0.5) * k, self.height - 1)
+        uu, vv = np.meshgrid(us, vs)
+        est = self.error.at_many(np.column_stack([uu.ravel(), vv.ravel()]))
+        return tuple(None if not np.isfinite(e) else float(e) for e in est)
 
     def inconsistent(self, u: float, v: float, ground: tuple[float, float]) -> bool:
         """Whether a new sample (its pixel and near-edge ground point) contradicts the checked fitted table.
@@ -244,6 +245,7 @@ class CameraTable:
         self._fit_at = self.samples
         self._novel = 0
         self._gate_log.clear()
+        self.error.reset()  # residuals against the old table say nothing of the new one
         if len(data) < self.cfg.fit.min_samples:
             return False
         uv, pose, fp_idx = data[:, :2], data[:, 2:5], data[:, 5].astype(np.int64)
@@ -322,8 +324,25 @@ class CameraTable:
     def _method(self, method: str) -> str:
         return self.default_method if method == "default" else method
 
+    def distrusted(self, u: float, v: float) -> float | None:
+        """The error estimate at pixel (u, v) when it exceeds `distrust_m` (fresh sightings contradict the
+        table there), else None."""
+        e = self.error.at(u, v)
+        return e if e is not None and e > self.cfg.distrust_m else None
+
     def pixel_to_ground(self, u: float, v: float, method: str = "default") -> Answer:
-        """Pixel → ground (metres) with a 1-sigma uncertainty (metres); unknown outside the covered area."""
+        """Pixel → ground (metres) with a 1-sigma uncertainty (metres); unknown outside the covered area, and
+        provisional at most where the table distrusts itself (its error estimate there is the uncertainty)."""
+        a = self._pixel_to_ground(u, v, method)
+        e = self.distrusted(u, v) if a.point is not None else None
+        if e is None:
+            return a
+        why = f"the table distrusts this region: fresh sightings lie {e:.2f} m from its answers"
+        return Answer(
+            False, a.point, max(e, a.uncertainty or 0.0), a.method, why, provisional=True, learnable=True
+        )
+
+    def _pixel_to_ground(self, u: float, v: float, method: str = "default") -> Answer:
         m = self._method(method)
         if not (math.isfinite(u) and math.isfinite(v)):
             return Answer(False, None, None, m, "non-finite pixel")
@@ -404,6 +423,9 @@ class CameraTable:
             return Answer(False, None, None, m, f"unknown method {method!r}")
         if r is None:
             return Answer(False, None, None, m, "outside the covered area")
+        e = self.distrusted(r[0], r[1])
+        if e is not None:
+            return Answer(False, None, None, m, f"the table distrusts this region ({e:.2f} m off)")
         return Answer(True, (r[0], r[1]), r[2], m)
 
     def robot_to_pixel(
@@ -437,6 +459,7 @@ class CameraTable:
         known = np.isfinite(g).all(axis=1)
         q = np.zeros(len(g))
         q[known] = np.clip(1.0 - s[known] / self.cfg.coverage_sigma_bad_m, 0.05, 1.0)
+        q[self.error.at_many(np.column_stack([uu.ravel(), vv.ravel()])) > self.cfg.distrust_m] = 0.0
         return cols, rows, q
 
     def memory_bytes(self) -> int:
