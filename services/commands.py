@@ -1,4 +1,9 @@
-"""The `intercept` command line: one sub-command per job, each with `--help`."""
+"""The `intercept` command line: one sub-command per job, each with `--help`.
+
+A user error (services/runtime/errors.py: a missing or unreadable file, an unknown name, a bad value, no
+router, a port in use) is one line per problem on stderr and exit status 2, before anything starts; with
+`--debug` (or INTERCEPT_DEBUG=1) it raises with its traceback. Anything else is a bug and keeps its traceback.
+"""
 
 from __future__ import annotations
 
@@ -6,10 +11,21 @@ import argparse
 import contextlib
 import importlib
 import json
+import os
 import sys
 import time
 import uuid
 from pathlib import Path
+from typing import Any
+
+from services.runtime.errors import (
+    USER_ERROR_EXIT,
+    CommandParser,
+    UserError,
+    non_negative_float,
+    non_negative_int,
+    user_error_lines,
+)
 
 #: `intercept bench <part>` and `intercept eval <part>`: the module whose `main(argv) -> int` runs it.
 BENCHES = {
@@ -49,7 +65,7 @@ def missing_extra(exc: ModuleNotFoundError) -> str | None:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = CommandParser(
         prog="intercept",
         description="Drive a robot to any pixel of an uncalibrated camera. See README.md.",
     )
@@ -59,13 +75,19 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="allow plain TCP (no TLS, no access control) off loopback; sets INTERCEPT_INSECURE=1",
     )
+    p.add_argument(
+        "--debug",
+        action="store_true",
+        help="a user error (bad file, name or value; no router) raises with its traceback instead of one "
+        "line (also INTERCEPT_DEBUG=1)",
+    )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     up = sub.add_parser("up", help="start a deployment manifest (default deploy/sim.yaml)")
     up.add_argument("manifest", nargs="?", default="deploy/sim.yaml")
 
     st = sub.add_parser("status", help="list live service instances and their health")
-    st.add_argument("--wait", type=float, default=2.5, help="seconds to collect health reports")
+    st.add_argument("--wait", type=non_negative_float, default=2.5, help="seconds to collect health reports")
     st.add_argument("--json", action="store_true", help="print one JSON object")
 
     rt = sub.add_parser("router", help="run a zenoh router (config deploy/zenoh/router.json5)")
@@ -88,7 +110,7 @@ def _parser() -> argparse.ArgumentParser:
     sm.add_argument("args", nargs=argparse.REMAINDER, help="simulator options (see `intercept sim --help`)")
 
     sc = sub.add_parser("schemas", help="message schemas")
-    sc_sub = sc.add_subparsers(dest="schemas_command", required=True)
+    sc_sub = sc.add_subparsers(dest="schemas_command", required=True, metavar="COMMAND")
     ex = sc_sub.add_parser("export", help="write one JSON Schema per message into DIR")
     ex.add_argument("dir", type=Path)
 
@@ -107,8 +129,12 @@ def _parser() -> argparse.ArgumentParser:
 
     ev = sub.add_parser("events", help="print events as JSON lines (what an alarm system would receive)")
     ev.add_argument("--kind", default="*", help="event kind (default: all)")
-    ev.add_argument("--count", type=int, default=0, help="stop after N events (default: run until Ctrl-C)")
-    ev.add_argument("--timeout", type=float, default=0.0, help="stop after this many seconds (0 = never)")
+    ev.add_argument(
+        "--count", type=non_negative_int, default=0, help="stop after N events (default: run until Ctrl-C)"
+    )
+    ev.add_argument(
+        "--timeout", type=non_negative_float, default=0.0, help="stop after this many seconds (0 = never)"
+    )
 
     for name, table in (("bench", BENCHES), ("eval", EVALS)):
         b = sub.add_parser(name, help=f"{name} a part: {', '.join(table)} (or all); --json prints one object")
@@ -130,34 +156,60 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def run_cli(argv: list[str]) -> int:
-    """Parse `argv` and run the chosen sub-command. A command that needs an extra that is not installed says
-    which, in one line, and returns 2."""
+    """Parse `argv` and run the chosen sub-command. A user error (see `user_error_lines`; a command that
+    needs an extra that is not installed says which) is one line per problem on stderr, each starting with
+    the command, and returns 2; with `--debug` or INTERCEPT_DEBUG=1 it raises. Any other exception raises."""
     try:
         return _run(argv)
-    except ModuleNotFoundError as exc:
+    except Exception as exc:
+        lines = _user_error(exc)
+        if lines is None or _debug(argv):
+            raise
+        for line in lines:
+            print(f"{_command_prefix(argv)}: {line}", file=sys.stderr, flush=True)
+        return USER_ERROR_EXIT
+
+
+def _user_error(exc: Exception) -> list[str] | None:
+    if isinstance(exc, ModuleNotFoundError):
         extra = missing_extra(exc)
         if extra is None:
-            raise
-        print(
-            f"intercept {_command_words(argv)}: needs the {extra!r} extra ({exc.name} is not installed): "
-            f"pip install 'intercept[{extra}]'",
-            file=sys.stderr,
-        )
-        return 2
+            return None
+        return [f"needs the {extra!r} extra ({exc.name} is not installed): pip install 'intercept[{extra}]'"]
+    return user_error_lines(exc)
+
+
+def _debug(argv: list[str]) -> bool:
+    """Whether user errors keep their traceback: `--debug` among the global options, or INTERCEPT_DEBUG."""
+    return "--debug" in _global_options(argv) or os.environ.get("INTERCEPT_DEBUG", "") not in ("", "0")
+
+
+def _global_options(argv: list[str]) -> list[str]:
+    """The options before the command word."""
+    options, rest = [], list(argv)
+    while rest and rest[0].startswith("-"):
+        take = 2 if rest[0] == "--log-level" else 1
+        options += rest[:take]
+        rest = rest[take:]
+    return options
 
 
 def _command_words(argv: list[str]) -> str:
     """The command `argv` names, for messages: `service console`, `record`, `deploy certs`."""
-    rest = list(argv)
-    while rest and rest[0].startswith("-"):  # the global options
-        rest = rest[2:] if rest[0] == "--log-level" else rest[1:]
-    if len(rest) >= 2 and rest[0] in ("service", "bench", "eval", "deploy") and not rest[1].startswith("-"):
+    rest = list(argv[len(_global_options(argv)) :])
+    two_words = ("service", "bench", "eval", "deploy", "config", "schemas")
+    if len(rest) >= 2 and rest[0] in two_words and not rest[1].startswith("-"):
         return " ".join(rest[:2])
     return " ".join(rest[:1])
 
 
+def _command_prefix(argv: list[str]) -> str:
+    """`intercept` and the command `argv` names, when it is one: what each error line starts with."""
+    words = _command_words(argv)
+    return f"intercept {words}" if words and words.split()[0] in _COMMANDS else "intercept"
+
+
 def _run(argv: list[str]) -> int:
-    from services.runtime.bus import BusError
     from services.runtime.service import configure_logging
 
     direct = _direct_part(argv)
@@ -167,15 +219,40 @@ def _run(argv: list[str]) -> int:
     args = _parser().parse_args(argv)
     configure_logging(args.log_level)
     if args.insecure:
-        import os
-
         os.environ["INTERCEPT_INSECURE"] = "1"  # children (launcher, services) inherit it
-    handler = _COMMANDS[args.command]
+    return _COMMANDS[args.command](args)
+
+
+def run_problem(argv: list[str]) -> str | None:
+    """What is wrong with `intercept ARGV` as a manifest's `run:` would start it (an unknown command, an
+    option it does not take), or None. The options of commands that parse their own (`sim`, `bench PART`,
+    ...) are theirs to check when they start."""
+    if _direct_part(argv) is not None:
+        return None
     try:
-        return handler(args)
-    except BusError as exc:
-        print(f"intercept {args.command}: {exc}", file=sys.stderr)
-        return 1
+        _parser().parse_args(argv)
+    except UserError as exc:
+        return exc.lines[0]
+    except SystemExit:  # --help
+        return None
+    return None
+
+
+def _message(model: type, options: dict[str, str], **fields: Any) -> Any:
+    """`model(**fields)`, a message built from command-line options; raises UserError naming the option
+    (`options`: field -> option) whose value the model refuses."""
+    from pydantic import ValidationError
+
+    try:
+        return model(**fields)
+    except ValidationError as exc:
+        lines: dict[str, str] = {}
+        for error in exc.errors():  # the first error of each field: a union's members each add one
+            field = str(error["loc"][0]) if error["loc"] else ""
+            value = fields.get(field)
+            shown = " ".join(map(str, value)) if isinstance(value, tuple | list) else repr(value)
+            lines.setdefault(field, f"{options.get(field, field)} {shown}: {error['msg']}")
+        raise UserError(list(lines.values())) from None
 
 
 def _up(args: argparse.Namespace) -> int:
@@ -220,16 +297,18 @@ def _target(args: argparse.Namespace) -> int:
     from schemas.messages import Target
     from services.runtime import Bus
 
+    target = _message(
+        Target,
+        {"cam_id": "--cam", "pixel": "--pixel", "robot_id": "--robot", "target_id": "--id"},
+        stamp_ns=time.time_ns(),
+        target_id=args.target_id or uuid.uuid4().hex[:12],
+        cam_id=args.cam,
+        pixel=(args.pixel[0], args.pixel[1]),
+        source=args.source,
+        robot_id=args.robot,
+        cancel=args.cancel,
+    )
     with Bus() as bus:
-        target = Target(
-            stamp_ns=time.time_ns(),
-            target_id=args.target_id or uuid.uuid4().hex[:12],
-            cam_id=args.cam,
-            pixel=(args.pixel[0], args.pixel[1]),
-            source=args.source,
-            robot_id=args.robot,
-            cancel=args.cancel,
-        )
         bus.put(bus.keys.target(args.cam), target, kind="command")
         time.sleep(0.2)  # let the session flush before it closes
         print(target.model_dump_json())
@@ -240,14 +319,16 @@ def _estop(args: argparse.Namespace) -> int:
     from schemas.messages import EStop
     from services.runtime import Bus
 
+    msg = _message(
+        EStop,
+        {"robot_id": "--robot", "reason": "--reason"},
+        stamp_ns=time.time_ns(),
+        robot_id=args.robot,
+        engaged=not args.clear,
+        source="cli",
+        reason=args.reason,
+    )
     with Bus() as bus:
-        msg = EStop(
-            stamp_ns=time.time_ns(),
-            robot_id=args.robot,
-            engaged=not args.clear,
-            source="cli",
-            reason=args.reason,
-        )
         bus.put(bus.keys.estop(args.robot), msg, kind="command")
         time.sleep(0.2)
         print(msg.model_dump_json())
@@ -257,9 +338,12 @@ def _estop(args: argparse.Namespace) -> int:
 def _events(args: argparse.Namespace) -> int:
     import threading
 
-    from schemas.messages import Event
+    from schemas.messages import Event, EventKind
     from services.runtime import Bus
 
+    kinds = [k.value for k in EventKind]
+    if args.kind != "*" and args.kind not in kinds:
+        raise UserError(f"--kind {args.kind}: no such event kind: give one of {', '.join(kinds)} (or *)")
     done = threading.Event()
     seen = 0
 
@@ -290,8 +374,7 @@ def _call_part(module_name: str, argv: list[str]) -> int:
         module = importlib.import_module(module_name)
     except ModuleNotFoundError as exc:
         if module_name.startswith(exc.name or "\0"):
-            print(f"{module_name} is not built yet", file=sys.stderr)
-            return 2
+            raise UserError(f"{module_name} is not built yet") from None
         raise
     return int(module.main(list(argv)) or 0)
 

@@ -475,7 +475,9 @@ class ArcosTcpServer:
         self._listener = sock
         self._thread = threading.Thread(target=self._accept_loop, name=f"arcos-{self.robot_id}", daemon=True)
         self._thread.start()
-        log.info("robot %s: ARCOS on tcp/%s:%d", self.robot_id, self.host, self.port)
+        log.debug(
+            "robot %s: ARCOS on tcp/%s:%d", self.robot_id, self.host, self.port
+        )  # `intercept sim` prints it
         return self
 
     def busy(self) -> bool:

@@ -7,6 +7,7 @@ intercept sim --world paper [--rate 1.0] [--seed 0] [--host 127.0.0.1] [--port-b
 from __future__ import annotations
 
 import argparse
+import errno
 import logging
 import threading
 import time
@@ -15,6 +16,7 @@ from typing import Any
 
 import cv2
 
+from services.runtime.errors import CommandParser, UserError, port_number, positive_float
 from services.runtime.signals import StopSignals
 from sim.arcos_server import ArcosTcpServer
 from sim.camera_scene import CastCancelled
@@ -82,6 +84,10 @@ class SimRunner:
     def start(self) -> SimRunner:
         """Start physics, robot servers, cameras and truth publishing; returns self."""
         try:
+            if self.connect:  # first: no router means nothing starts
+                from services.runtime import Bus, BusConfig
+
+                self.bus = Bus(BusConfig.from_env(zenoh_mode="client", zenoh_connect=[self.connect]))
             for i, spec in enumerate(self.world.robots):
                 port = (
                     spec.port
@@ -98,10 +104,7 @@ class SimRunner:
                 self.mjpeg.start()
                 for cam in self.world.cameras:
                     self._spawn(self._camera_loop, cam.id, f"sim-cam-{cam.id}")
-            if self.connect:
-                from services.runtime import Bus, BusConfig
-
-                self.bus = Bus(BusConfig.from_env(zenoh_mode="client", zenoh_connect=[self.connect]))
+            if self.bus is not None:
                 self.truth = TruthServer(
                     self.bus, self.sim, self.served_frames, self.stopping,
                     renderer=lambda cam_id: self.sim.renderer(cam_id, cancel=self.stopping),
@@ -177,35 +180,33 @@ class SimRunner:
 
 def build_parser() -> argparse.ArgumentParser:
     """The `intercept sim` argument parser."""
-    p = argparse.ArgumentParser(prog="intercept sim", description=__doc__.splitlines()[0])
+    p = CommandParser(prog="intercept sim", description=__doc__.splitlines()[0])
     p.add_argument(
         "--world", default="paper", help="shipped world name (paper, office, hall) or a world file"
     )
-    p.add_argument("--rate", type=float, default=1.0, help="sim seconds per wall second (default 1.0)")
+    p.add_argument(
+        "--rate", type=positive_float, default=1.0, help="sim seconds per wall second (default 1.0)"
+    )
     p.add_argument("--seed", type=int, default=0, help="random seed for noise (default 0)")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     p.add_argument(
-        "--port-base", type=int, default=None, help="first robot's ARCOS port (default: the world's)"
+        "--port-base", type=port_number, default=None, help="first robot's ARCOS port (default: the world's)"
     )
-    p.add_argument("--http-port", type=int, default=None, help="MJPEG server port (default: the world's)")
+    p.add_argument(
+        "--http-port", type=port_number, default=None, help="MJPEG server port (default: the world's)"
+    )
     p.add_argument("--connect", default=None, help="zenoh endpoint to publish ground truth to")
-    p.add_argument("--duration", type=float, default=None, help="exit after this many wall seconds")
+    p.add_argument("--duration", type=positive_float, default=None, help="exit after this many wall seconds")
     p.add_argument("--no-cameras", action="store_true", help="do not render or serve cameras")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the simulator until SIGINT/SIGTERM (or --duration)."""
+    """Run the simulator until SIGINT/SIGTERM (or --duration); raises UserError for a bad option or world,
+    a port in use, or no router at `--connect`."""
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    if not (args.rate > 0):
-        log.error("--rate must be > 0")
-        return 2
-    try:
-        world = load_world(args.world)
-    except (FileNotFoundError, ValueError) as exc:
-        log.error("%s", exc)
-        return 2
+    world = load_world(args.world)  # UserError: a world that does not load or make sense
     stop = StopSignals()  # before anything slow: a signal during start is kept and ends the run after it
     try:
         runner = SimRunner(
@@ -214,9 +215,12 @@ def main(argv: list[str] | None = None) -> int:
         )  # fmt: skip
         try:
             runner.start()
-        except Exception as exc:  # a busy port, an unreachable router: say which and exit
-            log.error("simulator did not start: %s", exc)
-            return 1
+        except OSError as exc:  # a port in use: the message names robot or cameras and the address
+            if exc.errno not in (errno.EADDRINUSE, errno.EADDRNOTAVAIL, errno.EACCES):
+                raise
+            raise UserError(
+                f"{exc.strerror}: stop what holds the port, or give another with --port-base / --http-port"
+            ) from None
         for rid, port in runner.ports.items():
             print(f"robot {rid}: ARCOS tcp/{args.host}:{port}", flush=True)
         for cam, url in runner.camera_urls().items():

@@ -79,7 +79,12 @@ class MjpegServer:
         if self._httpd is not None:
             return self
         handler = type("Handler", (_Handler,), {"mjpeg": self, "timeout": self.client_timeout_s})
-        self._httpd = ThreadingHTTPServer((self.host, self._requested_port), handler)
+        try:
+            self._httpd = ThreadingHTTPServer((self.host, self._requested_port), handler)
+        except OSError as exc:
+            raise OSError(
+                exc.errno, f"cameras: cannot listen on {self.host}:{self._requested_port}: {exc.strerror}"
+            ) from exc
         self._httpd.daemon_threads = True
         self._thread = threading.Thread(
             target=self._httpd.serve_forever, kwargs={"poll_interval": 0.05}, name="mjpeg-server", daemon=True

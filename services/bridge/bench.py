@@ -9,7 +9,6 @@ building + encoding the Odometry and Sonar messages. The peer is the robot itsel
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import struct
@@ -19,6 +18,7 @@ import time
 from schemas.robot_model import robot_model
 from services.bridge import arcos, core
 from services.bridge.sip import SipDecoder
+from services.runtime.errors import CommandParser, positive_int
 
 ROBOT_SIPS_PER_S = 10.0  # ARCOS's 100 ms SIP cycle
 
@@ -83,10 +83,10 @@ def _best_rate(fn, stream: bytes, model, repeats: int) -> tuple[float, float]:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmark; with --json print one JSON object."""
-    ap = argparse.ArgumentParser(prog="intercept bench bridge", description=__doc__.splitlines()[0])
+    ap = CommandParser(prog="intercept bench bridge", description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object")
-    ap.add_argument("--sips", type=int, default=20_000, help="SIPs in the stream (default 20000)")
-    ap.add_argument("--repeats", type=int, default=3, help="best of this many runs (default 3)")
+    ap.add_argument("--sips", type=positive_int, default=20_000, help="SIPs in the stream (default 20000)")
+    ap.add_argument("--repeats", type=positive_int, default=3, help="best of this many runs (default 3)")
     ap.add_argument("--model", default="p3dx", help="robot parameter file (default p3dx)")
     args = ap.parse_args(argv)
     model = robot_model(args.model)

@@ -8,7 +8,6 @@ from /proc), so "holds up" is a number.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import subprocess
@@ -23,6 +22,7 @@ import numpy as np
 
 from schemas.messages import CameraFrame
 from services.runtime import Bus, BusConfig
+from services.runtime.errors import CommandParser, positive_float, positive_int
 from services.runtime.net import free_tcp_port, wait_for_port
 
 W, H = 640, 480
@@ -164,11 +164,11 @@ def main(argv: list[str]) -> int:
             float(argv[5]),
         )
         return _cameras(endpoint, n, fps, jpeg, seconds)
-    p = argparse.ArgumentParser(prog="intercept bench console", description=__doc__)
+    p = CommandParser(prog="intercept bench console", description=__doc__)
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--cameras", type=int, default=4)
-    p.add_argument("--fps", type=float, default=15.0)
-    p.add_argument("--seconds", type=float, default=15.0)
+    p.add_argument("--cameras", type=positive_int, default=4)
+    p.add_argument("--fps", type=positive_float, default=15.0)
+    p.add_argument("--seconds", type=positive_float, default=15.0)
     p.add_argument(
         "--jpeg", action="store_true", help="cameras publish JPEG (as between hosts) instead of raw"
     )

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
+
+from pydantic import ValidationError
 
 from services.deploy.site import (
     LOOPBACK,
@@ -15,6 +16,7 @@ from services.deploy.site import (
     write_json5,
     write_site_routers,
 )
+from services.runtime.errors import CommandParser, UserError, positive_int
 
 
 def _csv(value: str) -> list[str]:
@@ -22,9 +24,7 @@ def _csv(value: str) -> list[str]:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="intercept deploy", description="Deployment across hosts (deploy/README.md)."
-    )
+    p = CommandParser(prog="intercept deploy", description="Deployment across hosts (deploy/README.md).")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     c = sub.add_parser("certs", help="a CA, a key + certificate per identity, router certificates")
@@ -41,7 +41,7 @@ def _parser() -> argparse.ArgumentParser:
         help="a router certificate router-HOST naming these addresses (repeatable); 127.0.0.1 is always added",
     )
     c.add_argument("--site", type=Path, default=None, help="site.yaml: take identities and routers from it")
-    c.add_argument("--days", type=int, default=825, help="validity in days")
+    c.add_argument("--days", type=positive_int, default=825, help="validity in days")
 
     r = sub.add_parser("routers", help="write router-<host>.json5 for every host of a site")
     r.add_argument("--site", type=Path, required=True)
@@ -61,7 +61,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str]) -> int:
-    """Run `intercept deploy` with `argv`."""
+    """Run `intercept deploy` with `argv`; raises UserError for a bad option, identity or site file."""
     args = _parser().parse_args(argv)
     try:
         if args.command == "certs":
@@ -72,9 +72,12 @@ def main(argv: list[str]) -> int:
                 print(path)
             return 0
         return _router_config(args)
-    except (ValueError, KeyError, OSError) as exc:
-        print(f"intercept deploy {args.command}: {exc}", file=sys.stderr)
-        return 2
+    except ValidationError:  # a model the code built: a bug
+        raise
+    except (ValueError, KeyError) as exc:  # a bad identity, router, host: what the options or site name
+        if isinstance(exc, UserError):
+            raise
+        raise UserError(str(exc.args[0] if isinstance(exc, KeyError) else exc)) from None
 
 
 def _certs(args: argparse.Namespace) -> int:

@@ -20,13 +20,14 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field
 
 from schemas.keys import DEFAULT_PREFIX, Keys
 from services.deploy.acl import access_control, router_identity, split_identity
+from services.runtime.errors import UserError
 from services.runtime.launcher import load_manifest
 from services.runtime.security import TlsFiles
+from services.runtime.settings_check import load_model_file
 
 DEFAULT_PORT = 7447
 LOOPBACK = "127.0.0.1"
@@ -69,13 +70,16 @@ class Site(BaseModel):
 
 
 def load_site(path: str | Path) -> tuple[Site, Path]:
-    """A site file and the directory its manifest paths are relative to."""
+    """A site file and the directory its manifest paths are relative to; raises UserError (one line per
+    problem, naming the file) for a site that cannot be read or names a host it does not have."""
     path = Path(path)
-    with open(path, encoding="utf-8") as f:
-        site = Site.model_validate(yaml.safe_load(f))
+    site = load_model_file(path, Site, "site field")
     for h in site.hosts:
         for other in h.connect:
-            site.host(other)
+            try:
+                site.host(other)
+            except KeyError as exc:
+                raise UserError(f"{path}: host {h.name}: connect: {exc.args[0]}") from None
     return site, path.parent
 
 

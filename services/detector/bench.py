@@ -11,7 +11,6 @@ thread's CPU time (one core, immune to other processes taking the CPU away); wal
 
 from __future__ import annotations
 
-import argparse
 import json
 import statistics
 import sys
@@ -22,6 +21,7 @@ import numpy as np
 
 from services.detector.background import W4Background, W4Params
 from services.detector.blobs import BlobExtractor
+from services.runtime.errors import CommandParser, positive_int
 
 W, H = 640, 480
 
@@ -102,11 +102,13 @@ def run(n_frames: int = 60, reps: int = 3, train_frames: int = 30) -> dict[str, 
 
 def main(argv: list[str] | None = None) -> int:
     """Print the bench figures (one JSON object with --json)."""
-    ap = argparse.ArgumentParser(prog="intercept bench detector", description=__doc__.split("\n\n")[0])
+    ap = CommandParser(prog="intercept bench detector", description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", action="store_true", help="print exactly one JSON object")
-    ap.add_argument("--frames", type=int, default=60)
-    ap.add_argument("--reps", type=int, default=3)
-    ap.add_argument("--train-frames", type=int, default=30, help="frames the W4 model trains on first")
+    ap.add_argument("--frames", type=positive_int, default=60)
+    ap.add_argument("--reps", type=positive_int, default=3)
+    ap.add_argument(
+        "--train-frames", type=positive_int, default=30, help="frames the W4 model trains on first"
+    )
     args = ap.parse_args(argv)
     out = run(args.frames, args.reps, args.train_frames)
     print(json.dumps(out) if args.json else "\n".join(f"{k}: {v}" for k, v in out.items()))

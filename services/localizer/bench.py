@@ -11,7 +11,6 @@ The default profile fires all 16 sonars per update (16 rays per particle instead
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import tempfile
@@ -25,6 +24,7 @@ from services.localizer.freespace import FreeSpace
 from services.localizer.localizer import make_caster
 from services.localizer.particle_filter import ParticleFilter, profile_config
 from services.localizer.raycast import ExactCaster, TableCaster
+from services.runtime.errors import CommandParser, positive_int
 
 BENCH_MAP = PriorMap(
     name="bench-10x10",
@@ -109,8 +109,10 @@ def run(repeats: int = 3, cache_dir: str | None = None) -> dict:
 
 def main(argv: list[str]) -> int:
     """Entry point of `intercept bench localizer`."""
-    ap = argparse.ArgumentParser(prog="intercept bench localizer", description=__doc__.split("\n")[0])
-    ap.add_argument("--repeats", type=int, default=3, help="timed runs per figure; the best is reported")
+    ap = CommandParser(prog="intercept bench localizer", description=__doc__.split("\n")[0])
+    ap.add_argument(
+        "--repeats", type=positive_int, default=3, help="timed runs per figure; the best is reported"
+    )
     ap.add_argument("--cache-dir", default=None, help="range-table cache (default: a temporary directory)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)

@@ -8,7 +8,6 @@ per key with no validation and no views: the floor our layer adds to. Both run i
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import tempfile
@@ -20,6 +19,7 @@ from mcap.writer import CompressionType, Writer
 from schemas.keys import Keys
 from services.recorder.recording import CHUNK_BYTES, Recording, RecordingOptions
 from services.recorder.traffic import schedule
+from services.runtime.errors import CommandParser, positive_float, positive_int
 
 
 def _ours(items: list[tuple[str, bytes, int]], out: Path, views: bool) -> float:
@@ -51,10 +51,12 @@ def _peer(items: list[tuple[str, bytes, int]], out: Path) -> float:
 
 def main(argv: list[str]) -> int:
     """Run the recorder bench."""
-    p = argparse.ArgumentParser(prog="intercept bench recorder", description=__doc__.splitlines()[0])
-    p.add_argument("--seconds", type=float, default=10.0, help="seconds of deployment traffic to write")
-    p.add_argument("--cams", type=int, default=4)
-    p.add_argument("--robots", type=int, default=2)
+    p = CommandParser(prog="intercept bench recorder", description=__doc__.splitlines()[0])
+    p.add_argument(
+        "--seconds", type=positive_float, default=10.0, help="seconds of deployment traffic to write"
+    )
+    p.add_argument("--cams", type=positive_int, default=4)
+    p.add_argument("--robots", type=positive_int, default=2)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     args = p.parse_args(argv)
     sched = schedule(Keys(), args.seconds, 1_700_000_000_000_000_000, cams=args.cams, robots=args.robots)

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import zenoh
+from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from pydantic import TypeAdapter, ValidationError
 
@@ -36,11 +37,15 @@ class TapeMessage:
 
 
 def recording_span_ns(files: Iterable[Path]) -> tuple[int, int]:
-    """(first, last) log time over the recordings' summaries; raises ValueError for a file without one."""
+    """(first, last) log time over the recordings' summaries; raises ValueError for a file without one or
+    one that is not MCAP."""
     first, last = None, None
     for path in files:
         with open(path, "rb") as f:
-            summary = make_reader(f).get_summary()
+            try:
+                summary = make_reader(f).get_summary()
+            except McapError as exc:
+                raise ValueError(f"{path}: not a readable MCAP recording ({exc})") from None
         if summary is None or summary.statistics is None:
             raise ValueError(f"{path}: no MCAP summary (was the recording finished?)")
         stats = summary.statistics

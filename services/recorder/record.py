@@ -22,6 +22,7 @@ from services.recorder.capture import Capture
 from services.recorder.playback import KeyFilter
 from services.recorder.recording import Attachment, Recording, RecordingOptions
 from services.runtime import Bus, BusConfig
+from services.runtime.errors import CommandParser, UserError, positive_float, zenoh_reason
 
 DEFAULT_OUT_DIR = Path("var/recordings")
 STATUS_PERIOD_S = 10.0
@@ -80,12 +81,16 @@ def build_capture(
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="intercept record", description="Record bus traffic to MCAP files.")
+    p = CommandParser(prog="intercept record", description="Record bus traffic to MCAP files.")
     p.add_argument("--keys", nargs="+", default=None, metavar="EXPR", help="key expressions (default: all)")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT_DIR, help=f"output directory ({DEFAULT_OUT_DIR})")
-    p.add_argument("--split-mb", type=float, default=None, help="start a new file after N MB on disk")
-    p.add_argument("--split-s", type=float, default=None, help="start a new file after S seconds")
-    p.add_argument("--duration", type=float, default=None, help="stop after S seconds (default: Ctrl-C)")
+    p.add_argument(
+        "--split-mb", type=positive_float, default=None, help="start a new file after N MB on disk"
+    )
+    p.add_argument("--split-s", type=positive_float, default=None, help="start a new file after S seconds")
+    p.add_argument(
+        "--duration", type=positive_float, default=None, help="stop after S seconds (default: Ctrl-C)"
+    )
     p.add_argument(
         "--attach", nargs="+", default=[], metavar="FILE", help="files to attach (map, robot params)"
     )
@@ -96,18 +101,16 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str]) -> int:
-    """Run `intercept record`."""
+    """Run `intercept record`; raises UserError for a bad option or no router."""
     args = _parser().parse_args(argv)
     for path in args.attach:
         if not Path(path).is_file():
-            print(f"intercept record: --attach {path}: no such file", file=sys.stderr)
-            return 2
+            raise UserError(f"--attach {path}: no such file: check the path")
     try:
         KeyFilter(args.keys)  # validates the expressions
     except Exception as exc:  # noqa: BLE001 - zenoh.ZError: report it, do not trace back
-        print(f"intercept record: --keys: {exc}", file=sys.stderr)
-        return 2
-    bus = Bus(BusConfig.from_env())
+        raise UserError(f"--keys: {zenoh_reason(exc)}") from None
+    bus = Bus(BusConfig.from_env())  # BusError: no router
     key_exprs = args.keys or [bus.keys.everything()]
     capture = build_capture(
         bus.keys,

@@ -34,6 +34,7 @@ from services.recorder.playback import (
     recording_span_ns,
 )
 from services.runtime import Bus, BusConfig
+from services.runtime.errors import CommandParser, UserError, non_negative_float, positive_float, zenoh_reason
 
 PROGRESS_PERIOD_S = 0.2
 LINGER_S = 0.3
@@ -172,50 +173,53 @@ class _Progress:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="intercept replay", description="Replay MCAP recordings onto the bus.")
+    p = CommandParser(prog="intercept replay", description="Replay MCAP recordings onto the bus.")
     p.add_argument("files", nargs="+", type=Path, help="MCAP files (the parts of a recording, or several)")
-    p.add_argument("--rate", type=float, default=1.0, help="speed factor (1 = original timing)")
+    p.add_argument("--rate", type=positive_float, default=1.0, help="speed factor (1 = original timing)")
     p.add_argument("--loop", action="store_true", help="start again at the end, until Ctrl-C")
-    p.add_argument("--start", type=float, default=None, help="skip the first S seconds of the recording")
-    p.add_argument("--end", type=float, default=None, help="stop at S seconds into the recording")
+    p.add_argument(
+        "--start", type=non_negative_float, default=None, help="skip the first S seconds of the recording"
+    )
+    p.add_argument(
+        "--end", type=non_negative_float, default=None, help="stop at S seconds into the recording"
+    )
     p.add_argument(
         "--keys", nargs="+", default=None, metavar="EXPR", help="replay only these key expressions"
     )
     p.add_argument("--remap", nargs="+", default=[], metavar="OLD=NEW", help="rename camera/robot ids")
     p.add_argument("--remap-keys-only", action="store_true", help="rename ids in keys, not in payloads")
-    p.add_argument("--settle-s", type=float, default=0.5, help="wait after joining the bus before sending")
+    p.add_argument(
+        "--settle-s", type=non_negative_float, default=0.5, help="wait after joining the bus before sending"
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.add_argument("--json", action="store_true", help="print a summary as one JSON object on stdout")
     return p
 
 
 def main(argv: list[str]) -> int:
-    """Run `intercept replay`."""
+    """Run `intercept replay`; raises UserError for a bad option or file, or no router."""
     args = _parser().parse_args(argv)
-    if args.rate <= 0:
-        print("intercept replay: --rate must be positive", file=sys.stderr)
-        return 2
     missing = [str(f) for f in args.files if not f.is_file()]
     if missing:
-        print(f"intercept replay: no such file: {', '.join(missing)}", file=sys.stderr)
-        return 2
+        raise UserError(f"no such file: {', '.join(missing)}: give MCAP files from `intercept record`")
     try:
         first_ns, last_ns = recording_span_ns(args.files)
         keys_filter = KeyFilter(args.keys)
-    except (ValueError, zenoh.ZError) as exc:
-        print(f"intercept replay: {exc}", file=sys.stderr)
-        return 2
+        remap_ids = parse_remap(args.remap)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    except zenoh.ZError as exc:
+        raise UserError(f"--keys: {zenoh_reason(exc)}") from None
     start_ns = first_ns + int(args.start * 1e9) if args.start is not None else None
     end_ns = first_ns + int(args.end * 1e9) if args.end is not None else None
     window_first = start_ns if start_ns is not None else first_ns
     window_last = min(end_ns, last_ns) if end_ns is not None else last_ns
-    bus = Bus(BusConfig.from_env())
+    bus = Bus(BusConfig.from_env())  # BusError: no router
     try:
-        remap = Remap(bus.keys, parse_remap(args.remap), keys_only=args.remap_keys_only)
+        remap = Remap(bus.keys, remap_ids, keys_only=args.remap_keys_only)
     except ValueError as exc:
         bus.close()
-        print(f"intercept replay: {exc}", file=sys.stderr)
-        return 2
+        raise UserError(str(exc)) from None
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

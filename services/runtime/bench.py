@@ -20,6 +20,7 @@ import zenoh
 from schemas.messages import CameraFrame, Message, VelocityCommand
 from services.runtime.bus import Bus
 from services.runtime.config import BusConfig
+from services.runtime.errors import CommandParser, positive_int
 from services.runtime.net import free_tcp_port, wait_for_port
 
 
@@ -137,10 +138,10 @@ def run(n_small: int = 1000, n_frame: int = 100) -> dict:
 
 def main(argv: list[str]) -> int:
     """`intercept bench bus [--json] [--small N] [--frames N]`."""
-    p = argparse.ArgumentParser(prog="intercept bench bus", description=__doc__)
+    p = CommandParser(prog="intercept bench bus", description=__doc__)
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--small", type=int, default=1000, help="small-message round trips")
-    p.add_argument("--frames", type=int, default=100, help="640x480 frame round trips")
+    p.add_argument("--small", type=positive_int, default=1000, help="small-message round trips")
+    p.add_argument("--frames", type=positive_int, default=100, help="640x480 frame round trips")
     p.add_argument("--echo", metavar="ENDPOINT", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.echo:

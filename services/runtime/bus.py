@@ -20,6 +20,7 @@ from pydantic import ValidationError
 from schemas.keys import Keys
 from schemas.messages import Message
 from services.runtime.config import BusConfig
+from services.runtime.errors import zenoh_reason
 
 log = logging.getLogger("intercept.bus")
 
@@ -104,17 +105,22 @@ _PUBLISH_QOS: dict[str, dict] = {
 class Bus:
     """A zenoh session with typed helpers, under one key prefix."""
 
-    def __init__(self, config: BusConfig | None = None, *, open_timeout_s: float = 10.0):
+    def __init__(self, config: BusConfig | None = None, *, open_timeout_s: float | None = None):
+        """Open a session (retrying for `open_timeout_s`, default the config's `zenoh_open_timeout_s`);
+        raises BusError when the router cannot be reached or the TLS files cannot be used."""
         self.config = config or BusConfig.from_env()
+        if open_timeout_s is None:
+            open_timeout_s = self.config.zenoh_open_timeout_s
         self.keys = Keys(self.config.prefix)
         self.published = 0
         self._lock = threading.Lock()
         self._entities: list = []
         try:
-            self.config.check_security("bus")
+            level, mode = self.config.security_mode("bus")
         except (ValueError, RuntimeError) as exc:  # InsecureError, unusable TLS files
             raise BusError(str(exc)) from None
         self.session = _open_with_retry(self.config, open_timeout_s)
+        logging.getLogger("intercept.security").log(level, mode)  # once connected: a failure says only why
 
     # ------------------------------------------------------------------ publish
     def publisher(self, key: str, model: type[Message], kind: PublishKind = "data") -> TypedPublisher:
@@ -252,8 +258,8 @@ def _open_with_retry(config: BusConfig, timeout_s: float) -> zenoh.Session:
             if time.monotonic() + delay > deadline:
                 where = ", ".join(config.zenoh_connect) or "(no endpoint)"
                 raise BusError(
-                    f"cannot reach the zenoh router at {where} ({exc}). Start one with `intercept router`, "
-                    "or set INTERCEPT_ZENOH_CONNECT."
+                    f"cannot reach the zenoh router at {where} ({zenoh_reason(exc)}) within {timeout_s:g} s: "
+                    "start one with `intercept router`, or set INTERCEPT_ZENOH_CONNECT"
                 ) from None
             time.sleep(delay)
             delay = min(delay * 2, 1.0)

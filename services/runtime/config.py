@@ -7,13 +7,15 @@ it is given. The endpoint defaults to the local router on 127.0.0.1.
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field
-from pydantic_settings import BaseSettings, SettingsConfigDict
+from pydantic import Field, ValidationError
+from pydantic_settings import BaseSettings, SettingsConfigDict, SettingsError
 
 from schemas.keys import DEFAULT_PREFIX
+from services.runtime.errors import UserError
 
 DEFAULT_ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
 DEPLOY_DIR = Path(__file__).resolve().parents[2] / "deploy"
@@ -37,11 +39,28 @@ class BusConfig(BaseSettings):
     tls_dir: Path | None = None
     identity: str | None = None
     insecure: bool = False
+    #: How long opening a session keeps trying to reach the router (INTERCEPT_ZENOH_OPEN_TIMEOUT_S).
+    zenoh_open_timeout_s: float = Field(default=10.0, gt=0)
 
     @classmethod
     def from_env(cls, **overrides: object) -> BusConfig:
-        """The environment's configuration, with explicit overrides (None values are ignored)."""
-        return cls(**{k: v for k, v in overrides.items() if v is not None})
+        """The environment's configuration, with explicit overrides (None values are ignored); raises
+        UserError naming the environment variable that is not valid."""
+        try:
+            return cls(**{k: v for k, v in overrides.items() if v is not None})
+        except ValidationError as exc:
+            raise UserError(
+                [
+                    f"INTERCEPT_{str(e['loc'][0]).upper()} = {e.get('input')!r}: {e['msg']}"
+                    for e in exc.errors()
+                ]
+            ) from None
+        except SettingsError as exc:  # a list variable that is not JSON
+            found = re.search(r'field "(\w+)"', str(exc))
+            name = f"INTERCEPT_{found.group(1).upper()}" if found else "an INTERCEPT_ZENOH_* variable"
+            raise UserError(
+                f"{name} is not valid JSON: give a list, e.g. '[\"tcp/127.0.0.1:7447\"]'"
+            ) from None
 
     def to_zenoh(self):  # -> zenoh.Config
         """A `zenoh.Config` for this profile: the base file (if any) with this profile's settings on top."""
@@ -84,10 +103,19 @@ class BusConfig(BaseSettings):
 
     def check_security(self, what: str) -> str:
         """Refuse plain endpoints off loopback (unless insecure); log the mode in one line (see security.py)."""
-        from services.runtime.security import check_transport
+        from services.runtime.security import log
+
+        level, line = self.security_mode(what)
+        log.log(level, line)
+        return line
+
+    def security_mode(self, what: str) -> tuple[int, str]:
+        """`check_security` without the logging: (the logging level, the line) to log once connected.
+        Raises InsecureError, or ValueError for TLS files that cannot be used."""
+        from services.runtime.security import transport_mode
 
         tls = self.tls_files()
-        return check_transport(
+        return transport_mode(
             what, [*self.zenoh_connect, *self.zenoh_listen], tls is not None, self.insecure, self.identity
         )
 

@@ -14,13 +14,15 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
+from services.runtime.errors import UserError
+
 log = logging.getLogger("intercept.security")
 
 SECURE_PROTOCOLS = ("tls", "quic")
 CA_FILE = "ca.crt"
 
 
-class InsecureError(RuntimeError):
+class InsecureError(UserError, RuntimeError):
     """A non-loopback endpoint without TLS, and no explicit `--insecure`."""
 
 
@@ -90,6 +92,17 @@ def check_transport(
     """Decide whether `what` may start with these endpoints; returns the one line it logged.
 
     Raises InsecureError for a plain endpoint off loopback (unless `insecure_ok`)."""
+    level, line = transport_mode(what, endpoints, tls_configured, insecure_ok, identity)
+    log.log(level, line)
+    return line
+
+
+def transport_mode(
+    what: str, endpoints: Iterable[str], tls_configured: bool, insecure_ok: bool, identity: str | None = None
+) -> tuple[int, str]:
+    """`check_transport` without the logging: (the logging level, the line) to log once the process runs.
+
+    Raises InsecureError for a plain endpoint off loopback (unless `insecure_ok`)."""
     endpoints = list(endpoints)
     plain = [e for e in endpoints if endpoint_host(e)[0] not in SECURE_PROTOCOLS or not tls_configured]
     exposed = [e for e in plain if not is_loopback(e)]
@@ -104,15 +117,14 @@ def check_transport(
             f"{what}: INSECURE: {', '.join(exposed)} leaves this host WITHOUT TLS or access control "
             "(--insecure given); anyone on the network can read and command the robots"
         )
-        log.warning(line)
-    elif plain:
-        line = f"{what}: insecure mode (loopback only: {', '.join(plain)}; no TLS, no access control)"
-        log.info(line)
-    else:
-        who = f" as {identity}" if identity else ""
-        line = f"{what}: secure mode: mutual TLS{who} on {', '.join(endpoints) or '(no endpoint)'}"
-        log.info(line)
-    return line
+        return logging.WARNING, line
+    if plain:
+        return (
+            logging.INFO,
+            f"{what}: insecure mode (loopback only: {', '.join(plain)}; no TLS, no access control)",
+        )
+    who = f" as {identity}" if identity else ""
+    return logging.INFO, f"{what}: secure mode: mutual TLS{who} on {', '.join(endpoints) or '(no endpoint)'}"
 
 
 def insecure_from_env() -> bool:
@@ -124,7 +136,16 @@ def insecure_from_env() -> bool:
 
 def check_router_config(cfg, insecure_ok: bool) -> str:  # cfg: zenoh.Config
     """`check_transport` for a router: its listeners need a certificate and mutual TLS, its outgoing links a
-    client certificate; off loopback it also warns when access control is off."""
+    client certificate; off loopback it also warns when access control is off. Returns the lines logged."""
+    modes = router_modes(cfg, insecure_ok)
+    for level, line in modes:
+        log.log(level, line)
+    return "; ".join(line for _level, line in modes)
+
+
+def router_modes(cfg, insecure_ok: bool) -> list[tuple[int, str]]:  # cfg: zenoh.Config
+    """`check_router_config` without the logging: the (level, line) pairs to log once the router runs.
+    Raises InsecureError as `check_transport` does."""
     import json
 
     def get(path: str):
@@ -142,12 +163,16 @@ def check_router_config(cfg, insecure_ok: bool) -> str:  # cfg: zenoh.Config
         tls.get("listen_certificate") and tls.get("enable_mtls") and tls.get("root_ca_certificate")
     )
     connect_ok = bool(tls.get("connect_certificate") and tls.get("root_ca_certificate"))
-    line_l = check_transport("router listen", listen, listen_ok, insecure_ok)
-    line_c = check_transport("router connect", connect, connect_ok, insecure_ok) if connect else ""
+    modes = [transport_mode("router listen", listen, listen_ok, insecure_ok)]
+    if connect:
+        modes.append(transport_mode("router connect", connect, connect_ok, insecure_ok))
     acl = get("access_control") or {}
     exposed = [e for e in [*listen, *connect] if not is_loopback(e)]
     if exposed and not acl.get("enabled"):
-        log.warning(
-            "router: access control is OFF on %s: every authenticated client may do anything", exposed
+        modes.append(
+            (
+                logging.WARNING,
+                f"router: access control is OFF on {exposed}: every authenticated client may do anything",
+            )
         )
-    return "; ".join(x for x in (line_l, line_c) if x)
+    return modes

@@ -15,6 +15,8 @@ from typing import Any, Self
 import yaml
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
 
+from services.runtime.errors import UserError, yaml_line
+
 _yaml_data: ContextVar[dict[str, Any] | None] = ContextVar("_yaml_data", default=None)
 
 
@@ -26,9 +28,9 @@ class _YamlData(PydanticBaseSettingsSource):
         return dict(_yaml_data.get() or {})
 
 
-class SettingsFileError(ValueError):
-    """A settings or manifest file that cannot be used: missing, unreadable, not YAML, not a mapping. The
-    message is one line naming the file."""
+class SettingsFileError(UserError, ValueError):
+    """A settings, manifest or world file that cannot be used: missing, unreadable, not YAML, not a mapping.
+    The message is one line naming the file."""
 
 
 def read_yaml_mapping(path: str | Path) -> dict[str, Any]:
@@ -41,10 +43,7 @@ def read_yaml_mapping(path: str | Path) -> dict[str, Any]:
     except UnicodeDecodeError as exc:
         raise SettingsFileError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise SettingsFileError(f"{path}: YAML syntax error{where}: {problem}") from None
+        raise SettingsFileError(yaml_line(exc, path)) from None
     if loaded is None:
         return {}
     if not isinstance(loaded, dict):

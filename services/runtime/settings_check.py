@@ -18,22 +18,36 @@ import os
 import re
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from pydantic import BaseModel, ValidationError
 from pydantic_settings import SettingsError as PydanticSettingsError
 
 from schemas.robot_model import robot_model_path
-from services.runtime.settings import ServiceSettings, SettingsFileError
+from services.runtime.errors import UserError
+from services.runtime.settings import ServiceSettings, SettingsFileError, read_yaml_mapping
 from services.runtime.settings_doc import env_name, extra, item_model, nested_model
 
+T = TypeVar("T", bound=BaseModel)
 
-class SettingsProblem(Exception):
+
+class SettingsProblem(UserError):
     """Settings a service cannot start with; `lines` says why, one line per problem."""
 
     def __init__(self, lines: list[str]) -> None:
-        super().__init__("\n".join(lines))
-        self.lines = lines
+        super().__init__(lines)
+
+
+def load_model_file(path: str | Path, model: type[T], noun: str, data: dict[str, Any] | None = None) -> T:
+    """The YAML file at `path` validated as `model` (a manifest, a site, a world); `data` instead of the
+    file's own mapping when the caller has read it already. Raises UserError with one line per problem, each
+    starting with the file: `site.yaml: manifest field name is required`."""
+    if data is None:
+        data = read_yaml_mapping(path)
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise UserError([f"{path}: {line}" for line in validation_lines(exc, model, None, noun)]) from None
 
 
 def load_checked(
@@ -77,7 +91,16 @@ def validation_lines(
 ) -> list[str]:
     """One line per error of a model's validation: a service's settings (naming the environment variable
     of each), or, with `service` None, another file's model such as a manifest (`noun` "manifest field")."""
-    return [_error_line(error, model, service, noun) for error in exc.errors()]
+    errors = exc.errors()
+    return [_error_line(error, model, service, noun) for error in errors if not _consequence(error, errors)]
+
+
+def _consequence(error: dict[str, Any], errors: list[dict[str, Any]]) -> bool:
+    """Whether `error` only follows from another: a list too short because an item inside it failed."""
+    loc = tuple(error["loc"])
+    return error["type"] == "too_short" and any(
+        tuple(other["loc"])[: len(loc)] == loc and len(other["loc"]) > len(loc) for other in errors
+    )
 
 
 def _error_line(error: dict[str, Any], model: type[BaseModel], service: str | None, noun: str) -> str:

@@ -7,7 +7,6 @@ sample beside one commit per message batch; `synchronous=NORMAL` beside `FULL`.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import statistics
@@ -23,6 +22,7 @@ import yaml
 from schemas.messages import LookupReply, LookupRequest
 from services.mapstore.core import MapStore
 from services.mapstore.storage import SampleStore
+from services.runtime.errors import CommandParser, positive_float, positive_int
 from sim import mapstore_synthetic as synthetic
 
 
@@ -170,11 +170,13 @@ def run(minutes: float = 5.0, batch: int = 256, bus_queries: int = 300, with_bus
 
 def main(argv: list[str]) -> int:
     """`intercept bench mapstore [--json] [--minutes M] [--batch N] [--no-bus]`."""
-    p = argparse.ArgumentParser(prog="intercept bench mapstore", description=__doc__)
+    p = CommandParser(prog="intercept bench mapstore", description=__doc__)
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--minutes", type=float, default=5.0, help="minutes of 15 Hz wander to ingest")
-    p.add_argument("--batch", type=int, default=256, help="messages per commit for the batched ingest figure")
-    p.add_argument("--bus-queries", type=int, default=300, help="lookups over the bus")
+    p.add_argument("--minutes", type=positive_float, default=5.0, help="minutes of 15 Hz wander to ingest")
+    p.add_argument(
+        "--batch", type=positive_int, default=256, help="messages per commit for the batched ingest figure"
+    )
+    p.add_argument("--bus-queries", type=positive_int, default=300, help="lookups over the bus")
     p.add_argument("--no-bus", action="store_true", help="skip the over-the-bus lookup figure")
     args = p.parse_args(argv)
     result = run(args.minutes, args.batch, args.bus_queries, not args.no_bus)

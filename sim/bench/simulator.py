@@ -12,11 +12,11 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import statistics
 import time
 
+from services.runtime.errors import CommandParser, positive_float, positive_int
 from sim.camera import RobotBody
 from sim.simulation import Simulation
 
@@ -61,10 +61,12 @@ def bench_lockstep(sim_s: float, seed: int, camera_fps: float | None) -> tuple[f
 
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmarks; `--json` prints one JSON object."""
-    p = argparse.ArgumentParser(prog="intercept bench sim", description=__doc__.splitlines()[0])
+    p = CommandParser(prog="intercept bench sim", description=__doc__.splitlines()[0])
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--frames", type=int, default=40, help="renders to time (default 40)")
-    p.add_argument("--sim-seconds", type=float, default=30.0, help="lockstep sim time to run (default 30)")
+    p.add_argument("--frames", type=positive_int, default=40, help="renders to time (default 40)")
+    p.add_argument(
+        "--sim-seconds", type=positive_float, default=30.0, help="lockstep sim time to run (default 30)"
+    )
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
     render_ms, render_cpu_ms, width = bench_render(args.frames, args.seed)

@@ -21,7 +21,6 @@ Defaults: a 30 s warm-up in which the detectors train their background for 20 s 
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import tempfile
@@ -37,6 +36,7 @@ import yaml
 from schemas.messages import CorrespondenceSample, Detections, Health, PoseEstimate
 from services.deploy.procs import launched, usage
 from services.runtime import Bus, BusConfig
+from services.runtime.errors import CommandParser, non_negative_float, positive_float
 from sim.evaluation.over_bus import deployment, running_deployment
 from sim.world import load_world
 
@@ -260,22 +260,26 @@ def run_soak(
 
 def main(argv: list[str]) -> int:
     """`intercept bench soak [--minutes N] [--json]`."""
-    p = argparse.ArgumentParser(prog="intercept bench soak", description=__doc__.splitlines()[0])
+    p = CommandParser(prog="intercept bench soak", description=__doc__.splitlines()[0])
     p.add_argument(
-        "--minutes", type=float, default=10.0, help="measured window after the warm-up (default 10)"
+        "--minutes", type=positive_float, default=10.0, help="measured window after the warm-up (default 10)"
     )
     p.add_argument(
-        "--warmup-s", type=float, default=30.0, help="seconds before the window starts (default 30)"
+        "--warmup-s",
+        type=non_negative_float,
+        default=30.0,
+        help="seconds before the window starts (default 30)",
     )
     p.add_argument(
-        "--train-s", type=float, default=20.0, help="detectors' empty-scene training (default 20 s)"
+        "--train-s",
+        type=non_negative_float,
+        default=20.0,
+        help="detectors' empty-scene training (default 20 s)",
     )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--log", type=Path, default=None, help="write the deployment's output here")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     args = p.parse_args(argv)
-    if not (args.minutes > 0 and args.warmup_s >= 0):
-        p.error("--minutes must be > 0 and --warmup-s >= 0")
     figures = run_soak(args.minutes, args.warmup_s, args.seed, args.train_s, args.log)
     if args.json:
         print(json.dumps(figures))

@@ -19,7 +19,6 @@ low-confidence frames (`right_low_confidence`, not a miss of the pick rate).
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -32,6 +31,7 @@ from schemas.messages import Odometry
 from schemas.robot_model import robot_model
 from services.detector.background import W4Params
 from services.detector.core import DetectorConfig, DetectorCore
+from services.runtime.errors import CommandParser, positive_float
 from sim.camera import CameraRenderer, RobotBody
 from sim.people import person_position
 from sim.world import load_world
@@ -239,9 +239,9 @@ def run_long(
 
 def main(argv: list[str] | None = None) -> int:
     """`intercept eval detector`: run the simulator scenario and print the figures."""
-    ap = argparse.ArgumentParser(prog="intercept eval detector", description=__doc__.split("\n\n")[0])
+    ap = CommandParser(prog="intercept eval detector", description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object")
-    ap.add_argument("--seconds", type=float, default=30.0, help="scenario length after training")
+    ap.add_argument("--seconds", type=positive_float, default=30.0, help="scenario length after training")
     ap.add_argument("--predict", action="store_true", help="also feed the predicted robot pixel")
     ap.add_argument("--world", default="paper")
     ap.add_argument(

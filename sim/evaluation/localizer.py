@@ -21,7 +21,6 @@ Figures (over all seeds):
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -33,8 +32,9 @@ import numpy as np
 
 from schemas.robot_model import robot_model
 from services.localizer.localizer import Localizer
-from services.localizer.particle_filter import FilterConfig, profile_config
+from services.localizer.particle_filter import PROFILES, FilterConfig, profile_config
 from services.localizer.raycast import DEFAULT_CACHE_DIR
+from services.runtime.errors import CommandParser, UserError, non_negative_int, positive_int
 from sim.evaluation.stack import BridgePath
 
 TOL_XY_M = 0.25
@@ -241,22 +241,25 @@ def parse_overrides(items: list[str]) -> dict[str, object]:
 
 def main(argv: list[str]) -> int:
     """Entry point of `intercept eval localizer`."""
-    ap = argparse.ArgumentParser(prog="intercept eval localizer", description=__doc__.split("\n")[0])
+    ap = CommandParser(prog="intercept eval localizer", description=__doc__.split("\n")[0])
     ap.add_argument("--world", default="paper", help="simulator world (paper, office, hall)")
-    ap.add_argument("--seeds", type=int, default=20)
-    ap.add_argument("--first-seed", type=int, default=0)
-    ap.add_argument("--profile", default="default", help="paper or default")
+    ap.add_argument("--seeds", type=positive_int, default=20)
+    ap.add_argument("--first-seed", type=non_negative_int, default=0)
+    ap.add_argument("--profile", default="default", choices=list(PROFILES), help="paper or default")
     ap.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="override a FilterConfig field"
     )
-    ap.add_argument("--kidnap-after", type=int, default=120, help="filter updates before the kidnap")
-    ap.add_argument("--window", type=int, default=120, help="filter updates after the kidnap")
-    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--kidnap-after", type=positive_int, default=120, help="filter updates before the kidnap")
+    ap.add_argument("--window", type=positive_int, default=120, help="filter updates after the kidnap")
+    ap.add_argument("--workers", type=positive_int, default=2)
     ap.add_argument("--cache-dir", default=DEFAULT_CACHE_DIR, help="range-table cache")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--episodes", action="store_true", help="include per-seed records")
     args = ap.parse_args(argv)
-    config = profile_config(args.profile, **parse_overrides(args.set))
+    try:
+        config = profile_config(args.profile, **parse_overrides(args.set))
+    except (ValueError, TypeError) as exc:  # not key=value, or no such FilterConfig field
+        raise UserError(f"--set {' '.join(args.set)}: {exc}") from None
     from sim.world import load_world
 
     world = load_world(args.world)

@@ -19,7 +19,6 @@ Figures (truth: the floor point every pixel sees, `CameraRenderer.floor_xyz`, bu
 
 from __future__ import annotations
 
-import argparse
 import json
 import tempfile
 import time
@@ -31,6 +30,7 @@ import numpy as np
 from schemas.messages import Detections, RobotSighting
 from services.mapstore.core import MapStore
 from services.mapstore.storage import SampleStore
+from services.runtime.errors import CommandParser, fraction, non_negative_float, positive_float
 from sim.evaluation.stack import BridgePath, stamp_ns
 
 
@@ -204,12 +204,16 @@ def run(
 
 def main(argv: list[str]) -> int:
     """`intercept eval mapstore [--world W] [--wander-minutes M] [--wrong-frac F] [--seed S] [--json]`."""
-    p = argparse.ArgumentParser(prog="intercept eval mapstore", description=__doc__.split("\n\n")[0])
+    p = CommandParser(prog="intercept eval mapstore", description=__doc__.split("\n\n")[0])
     p.add_argument("--world", default="paper", help="simulator world (paper, office, hall)")
-    p.add_argument("--wander-minutes", type=float, default=5.0, help="sim-minutes of wander")
-    p.add_argument("--wrong-frac", type=float, default=0.10, help="share of confident sightings made wrong")
+    p.add_argument("--wander-minutes", type=positive_float, default=5.0, help="sim-minutes of wander")
+    p.add_argument(
+        "--wrong-frac", type=fraction, default=0.10, help="share of confident sightings made wrong"
+    )
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--train-s", type=float, default=3.0, help="empty-scene background learning, sim-seconds")
+    p.add_argument(
+        "--train-s", type=non_negative_float, default=3.0, help="empty-scene background learning, sim-seconds"
+    )
     p.add_argument("--db", type=Path, default=None, help="keep the sample file here (default: a temp file)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     args = p.parse_args(argv)

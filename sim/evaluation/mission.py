@@ -57,9 +57,17 @@ from schemas.messages import (
     TargetSource,
 )
 from schemas.robot_model import robot_model
+from services.localizer.particle_filter import PROFILES
 from services.navigator.grid import rasterize
 from services.navigator.planner import path_length_m, plan
 from services.runtime.context import ServiceContext
+from services.runtime.errors import (
+    CommandParser,
+    non_negative_float,
+    non_negative_int,
+    positive_float,
+    positive_int,
+)
 from services.runtime.lockstep import LockstepHub
 from services.runtime.service import load_adapter
 from sim.evaluation.deployment import MANIFEST, Instance, mission_instances
@@ -788,26 +796,37 @@ def _map_panel(mission: Mission, results: list[TargetResult], scale: int = 60) -
 
 def main(argv: list[str]) -> int:
     """`intercept eval mission --world W [--seed S | --seeds N] [--wander-minutes M] [--targets N] [--json]`."""
-    p = argparse.ArgumentParser(
+    p = CommandParser(
         prog="intercept eval mission",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--world", default="paper", help="shipped world name or any world file (default paper)")
     p.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
-    p.add_argument("--seeds", type=int, default=1, help="number of seeds: seed, seed+1, ... (default 1)")
-    p.add_argument("--wander-minutes", type=float, default=5.0, help="sim minutes of wander (default 5)")
-    p.add_argument("--targets", type=int, default=30, help="targets after the wander (default 30)")
     p.add_argument(
-        "--profile", default=None, help="localizer profile instead of the manifest's (default, paper)"
+        "--seeds", type=positive_int, default=1, help="number of seeds: seed, seed+1, ... (default 1)"
+    )
+    p.add_argument(
+        "--wander-minutes", type=non_negative_float, default=5.0, help="sim minutes of wander (default 5)"
+    )
+    p.add_argument(
+        "--targets", type=non_negative_int, default=30, help="targets after the wander (default 30)"
+    )
+    p.add_argument(
+        "--profile",
+        default=None,
+        choices=list(PROFILES),
+        help="localizer profile instead of the manifest's (default, paper)",
     )
     p.add_argument(
         "--camera-fps",
-        type=float,
+        type=positive_float,
         default=None,
         help="frames per second each camera delivers, instead of the world's (at most the world's)",
     )
-    p.add_argument("--target-timeout-s", type=float, default=120.0, help="sim seconds allowed per target")
+    p.add_argument(
+        "--target-timeout-s", type=positive_float, default=120.0, help="sim seconds allowed per target"
+    )
     p.add_argument(
         "--report",
         type=Path,
@@ -817,7 +836,7 @@ def main(argv: list[str]) -> int:
     p.add_argument("--no-report", action="store_true", help="write no PNG")
     p.add_argument(
         "--jobs",
-        type=int,
+        type=positive_int,
         default=1,
         help="seeds run in this many processes at once (default 1; lockstep only)",
     )

@@ -20,7 +20,6 @@ Scenarios:
 
 from __future__ import annotations
 
-import argparse
 import concurrent.futures
 import json
 import math
@@ -37,6 +36,7 @@ from schemas.messages import EventKind, LookupReply, PoseEstimate, Target
 from schemas.robot_model import robot_model
 from services.navigator.core import NavigatorConfig, NavigatorCore
 from services.navigator.planner import PlannerConfig, path_length_m, plan
+from services.runtime.errors import CommandParser, non_negative_float, non_negative_int, positive_int
 from sim.evaluation.stack import BridgePath, stamp_ns
 
 DT_S = 0.1
@@ -367,25 +367,29 @@ def eval_coverage_seeds(
 
 def main(argv: list[str]) -> int:
     """`intercept eval navigator`: goals, wander and coverage on the lockstep simulator."""
-    ap = argparse.ArgumentParser(prog="intercept eval navigator", description=__doc__.split("\n\n")[0])
+    ap = CommandParser(prog="intercept eval navigator", description=__doc__.split("\n\n")[0])
     ap.add_argument(
         "--world",
         default="acceptance",
         help="a world for every scenario, or 'acceptance': goals on office, wander on "
         "paper+office+hall, coverage on paper",
     )
-    ap.add_argument("--goals", type=int, default=50, help="number of random goals")
-    ap.add_argument("--wander-minutes", type=float, default=30.0, help="total sim-minutes of wander")
-    ap.add_argument("--coverage-minutes", type=float, default=5.0)
+    ap.add_argument("--goals", type=non_negative_int, default=50, help="number of random goals")
+    ap.add_argument(
+        "--wander-minutes", type=non_negative_float, default=30.0, help="total sim-minutes of wander"
+    )
+    ap.add_argument("--coverage-minutes", type=non_negative_float, default=5.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument(
         "--coverage-seeds",
-        type=int,
+        type=positive_int,
         default=1,
         help="coverage on this many seeds (seed, seed+1, ...): coverage_frac is then their mean, with "
         "_min, _by_seed and coverage_seeds_at_least_0_90 beside it",
     )
-    ap.add_argument("--jobs", type=int, default=1, help="coverage seeds run in this many processes at once")
+    ap.add_argument(
+        "--jobs", type=positive_int, default=1, help="coverage seeds run in this many processes at once"
+    )
     ap.add_argument(
         "--without",
         choices=["people", "unmapped"],
