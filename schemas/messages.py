@@ -387,6 +387,7 @@ class EventKind(StrEnum):
     INTRUDER_SEEN = "intruder_seen"
     LOCALIZATION_LOST = "localization_lost"
     LOCALIZATION_OK = "localization_ok"
+    SERVICE_FAILED = "service_failed"  # the launcher stopped restarting a service: its settings do not pass
 
 
 class Event(Message):

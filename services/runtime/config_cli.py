@@ -14,6 +14,7 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
+from services.runtime.errors import CommandParser, UserError
 from services.runtime.launcher import REPO_DIR, Manifest, ProcessSpec
 from services.runtime.service import SERVICE_NAMES, load_adapter
 from services.runtime.settings import SettingsFileError, read_yaml_mapping
@@ -24,7 +25,7 @@ REFERENCE = REPO_DIR / "deploy" / "PARAMETERS.md"
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="intercept config", description="The services' settings.")
+    p = CommandParser(prog="intercept config", description="The services' settings.")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     sh = sub.add_parser(
         "show", help="print a service's settings: name, type, default, unit, range, description"
@@ -73,8 +74,8 @@ def main(argv: list[str]) -> int:
 
 
 def check_manifest(path: Path, check_files: bool = True) -> tuple[list[str], int]:
-    """(one line per problem of the manifest at `path` and of its services' settings, the number of service
-    configs checked). Relative paths (config_file, maps) are taken from the repository, the launcher's
+    """(one line per problem of the manifest at `path`, of its `run:` commands and of its services' settings,
+    the number of service configs checked). Relative paths (config_file, maps) are taken from the repository, the launcher's
     working directory; each service sees the environment it would get (this one plus the process's `env`)."""
     try:
         data = read_yaml_mapping(path)
@@ -87,19 +88,27 @@ def check_manifest(path: Path, check_files: bool = True) -> tuple[list[str], int
     problems: list[str] = []
     checked = 0
     for spec in manifest.processes:
-        if spec.service is None:
+        if spec.run is not None:
+            problems += _check_run(path, spec)
             continue
         checked += 1
         problems += _check_process(path, spec, check_files)
     return problems, checked
 
 
+def _check_run(manifest: Path, spec: ProcessSpec) -> list[str]:
+    from services.commands import run_problem
+
+    problem = run_problem(list(spec.run or []))
+    return [f"{manifest}: process {spec.name}: run: {problem}"] if problem else []
+
+
 def _check_process(manifest: Path, spec: ProcessSpec, check_files: bool) -> list[str]:
     here = f"{manifest}: process {spec.name} ({spec.service})"
     try:
         adapter = load_adapter(spec.service or "")
-    except SystemExit as exc:  # unknown service, or one not built
-        return [f"{here}: {exc}"]
+    except UserError as exc:  # unknown service, or one not built
+        return [f"{here}: {line}" for line in exc.lines]
     except ImportError as exc:
         return [f"{here}: cannot import the service: {exc}"]
     if spec.config is not None and spec.config_file:

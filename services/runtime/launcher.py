@@ -3,6 +3,11 @@
 A manifest (YAML, see deploy/sim.yaml) names the bus and a list of processes. Each process is either an
 `intercept` sub-command (`run: [router, ...]`) or a service instance (`service: bridge`, `id: r1`,
 `config: {...}` inline or `config_file: path`). Processes start in order, each in its own process group.
+
+Before anything starts, the manifest and every service config in it are checked as `intercept config check`
+checks them; a problem refuses the whole start. A service that exits 2 and whose settings no longer pass
+the same check (its config file deleted or broken under it) is not restarted: it is marked failed with its
+last line, and a `service_failed` event is raised on the bus; the other processes keep running.
 """
 
 from __future__ import annotations
@@ -22,12 +27,14 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from services.runtime.config import BusConfig
+from services.runtime.errors import USER_ERROR_EXIT, UserError
 
 REPO_DIR = Path(__file__).resolve().parents[2]
 STOP_GRACE_S = 3.0
 BACKOFF_INITIAL_S = 0.5
 BACKOFF_MAX_S = 10.0
 HEALTHY_AFTER_S = 30.0
+EVENT_OPEN_TIMEOUT_S = 5.0
 
 
 class ProcessSpec(BaseModel):
@@ -77,9 +84,10 @@ class Manifest(BaseModel):
 
 
 def load_manifest(path: str | Path) -> Manifest:
-    """Read a manifest file."""
-    with open(path, encoding="utf-8") as f:
-        return Manifest.model_validate(yaml.safe_load(f))
+    """Read a manifest file; raises UserError (one line per problem, naming the file and the field)."""
+    from services.runtime.settings_check import load_model_file
+
+    return load_model_file(path, Manifest, "manifest field")
 
 
 class _Child:
@@ -91,6 +99,9 @@ class _Child:
         self.next_start = 0.0
         self.restarts = 0
         self.finished = False
+        self.failed: str | None = None  # why it is not restarted: its settings do not pass any more
+        self.last_line = ""
+        self._pump_thread: threading.Thread | None = None
 
     def start(self) -> None:
         self.proc = subprocess.Popen(
@@ -103,14 +114,27 @@ class _Child:
             start_new_session=True,
         )
         self.started_at = time.monotonic()
-        threading.Thread(target=self._pump, args=(self.proc,), daemon=True).start()
+        self._pump_thread = threading.Thread(target=self._pump, args=(self.proc,), daemon=True)
+        self._pump_thread.start()
         if self.spec.announce:
             self.say(self.spec.announce)
 
     def _pump(self, proc: subprocess.Popen) -> None:
         assert proc.stdout is not None
         for raw in proc.stdout:
-            self.say(raw.decode("utf-8", "replace").rstrip())
+            line = raw.decode("utf-8", "replace").rstrip()
+            if line.strip():
+                self.last_line = line
+            self.say(line)
+
+    def drain(self, timeout_s: float = 1.0) -> None:
+        """Wait (a little) for the exited process's last output lines to be read."""
+        if self._pump_thread is not None:
+            self._pump_thread.join(timeout=timeout_s)
+
+    def config_path(self) -> str | None:
+        """The settings file the service reads (`--config`), if any."""
+        return self.argv[self.argv.index("--config") + 1] if "--config" in self.argv else None
 
     def say(self, line: str) -> None:
         with self.out_lock:
@@ -129,18 +153,20 @@ class Launcher:
         """`run_dir` holds the inline services' config files; by default a directory of this launcher's own
         (removed when it stops): two deployments of one manifest name must not restart each other's."""
         self.manifest = manifest
+        self._event_threads: list[threading.Thread] = []
         self._own_dir = (
             tempfile.TemporaryDirectory(prefix=f"intercept-up-{manifest.name}-") if run_dir is None else None
         )
         self.run_dir = Path(self._own_dir.name) if self._own_dir is not None else run_dir
         self.stopping = threading.Event()
         self._out_lock = threading.Lock()
-        bus = BusConfig(
+        bus = BusConfig.from_env(
             zenoh_connect=manifest.bus.connect,
             prefix=manifest.bus.prefix,
             zenoh_config=Path(manifest.bus.zenoh_config) if manifest.bus.zenoh_config else None,
             tls_dir=Path(manifest.bus.tls_dir) if manifest.bus.tls_dir else None,
         )
+        self.bus_config = bus
         base_env = {**os.environ, **bus.child_env(), "PYTHONUNBUFFERED": "1"}
         self.children = [
             _Child(spec, self._argv(spec), {**base_env, **spec.env}, self._out_lock)
@@ -174,6 +200,8 @@ class Launcher:
                 self._supervise()
             self._stop_all()
         finally:
+            for thread in self._event_threads:
+                thread.join(timeout=EVENT_OPEN_TIMEOUT_S + 1.0)
             if self._own_dir is not None:
                 self._own_dir.cleanup()
         return 0
@@ -193,6 +221,12 @@ class Launcher:
                 if now - child.started_at > HEALTHY_AFTER_S:
                     child.backoff_s = BACKOFF_INITIAL_S
                 continue
+            if code == USER_ERROR_EXIT and child.spec.service is not None:
+                child.drain()
+                problems = settings_problems(child.spec, child.config_path(), child.env)
+                if problems:
+                    self._fail(child, child.last_line or problems[-1])
+                    continue
             restart = child.spec.restart == "always" or (child.spec.restart == "on-failure" and code != 0)
             if not restart:
                 child.say(f"exited with code {code}")
@@ -203,6 +237,40 @@ class Launcher:
             child.proc = None
             child.next_start = now + child.backoff_s
             child.backoff_s = min(child.backoff_s * 2, BACKOFF_MAX_S)
+
+    def _fail(self, child: _Child, reason: str) -> None:
+        """Mark a service failed (not restarted) and raise a `service_failed` event for it."""
+        child.failed = reason
+        child.finished = True
+        child.proc = None
+        child.say(f"failed: {reason} -- not restarted: fix its settings, then restart the deployment")
+        thread = threading.Thread(target=self._raise_failed_event, args=(child,), daemon=True)
+        thread.start()
+        self._event_threads.append(thread)
+
+    def _raise_failed_event(self, child: _Child) -> None:
+        """Publish the event under the service's own identity (which may publish events), on a session of
+        its own: the launcher keeps none."""
+        from schemas.messages import Event, EventKind
+        from services.runtime.bus import Bus, BusError
+
+        spec = child.spec
+        service = service_name(spec)
+        event = Event(
+            stamp_ns=time.time_ns(),
+            kind=EventKind.SERVICE_FAILED,
+            severity="alarm",
+            service=service,
+            instance_id=spec.id or spec.name,
+            text=f"{spec.name}: {child.failed}"[:1024],
+        )
+        config = self.bus_config.with_identity(f"{service}-{spec.id}")
+        try:
+            with Bus(config, open_timeout_s=EVENT_OPEN_TIMEOUT_S) as bus:
+                bus.put(bus.keys.event(EventKind.SERVICE_FAILED.value), event, kind="command")
+                time.sleep(0.3)  # let the session flush before it closes
+        except (BusError, UserError) as exc:
+            child.say(f"could not raise the service_failed event: {exc}")
 
     def _stop_all(self) -> None:
         self._say("stopping all processes")
@@ -225,6 +293,45 @@ class Launcher:
             print(f"{'up':>14} | {line}", flush=True)
 
 
+def service_name(spec: ProcessSpec) -> str:
+    """The name a service process runs under (its adapter's SERVICE; `relay` for a module path's)."""
+    from services.runtime.service import load_adapter
+
+    try:
+        return getattr(load_adapter(spec.service or ""), "SERVICE", spec.service or spec.name)
+    except UserError:
+        return spec.service or spec.name
+
+
+def settings_problems(spec: ProcessSpec, config_path: str | None, env: dict[str, str]) -> list[str]:
+    """What is wrong with the settings a service process would start with now: its settings file
+    (`config_path`, relative to the repository, where the launcher runs its processes) under the environment
+    `env`; [] when they pass."""
+    from services.runtime.service import load_adapter
+    from services.runtime.settings_check import SettingsProblem, environment, load_checked
+
+    try:
+        adapter = load_adapter(spec.service or "")
+    except UserError as exc:
+        return exc.lines
+    path = None if config_path is None else Path(config_path)
+    if path is not None and not path.is_absolute():
+        path = REPO_DIR / path
+    try:
+        with environment(env):
+            load_checked(adapter.Settings, service_name(spec), path, base_dir=REPO_DIR)
+    except SettingsProblem as exc:
+        return exc.lines
+    return []
+
+
 def run_manifest(path: str | Path) -> int:
-    """`intercept up`: run the manifest at `path`."""
+    """`intercept up`: check the manifest at `path` and every service config in it (the checks of
+    `intercept config check`), then run it. A problem raises UserError, one line each, before anything
+    starts."""
+    from services.runtime.config_cli import check_manifest
+
+    problems, _checked = check_manifest(Path(path))
+    if problems:
+        raise UserError(problems)
     return Launcher(load_manifest(path)).run()

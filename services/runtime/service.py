@@ -18,6 +18,7 @@ from typing import Any
 from services.runtime.bus import Bus
 from services.runtime.config import BusConfig
 from services.runtime.context import ServiceContext
+from services.runtime.errors import UserError
 from services.runtime.settings_check import SettingsProblem, load_checked
 
 SERVICE_NAMES = ("camera", "detector", "localizer", "mapstore", "navigator", "bridge", "console", "recorder")
@@ -33,16 +34,23 @@ def configure_logging(level: str = "INFO") -> None:
 
 
 def load_adapter(name: str) -> ModuleType:
-    """The adapter module of a service (`bridge`, ...) or any module path (`mypkg.my_adapter`)."""
+    """The adapter module of a service (`bridge`, ...) or any module path (`mypkg.my_adapter`); raises
+    UserError for a name that is neither."""
     if "." in name:
-        return _check_adapter(importlib.import_module(name), name)
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if not name.startswith(exc.name or "\0"):
+                raise
+            raise UserError(f"no adapter module {name!r}: check the name (or its PYTHONPATH)") from None
+        return _check_adapter(module, name)
     if name not in SERVICE_NAMES:
-        raise SystemExit(f"unknown service {name!r}; services: {', '.join(SERVICE_NAMES)}")
+        raise UserError(f"unknown service {name!r}: give one of {', '.join(SERVICE_NAMES)}")
     try:
         module = importlib.import_module(f"services.{name}.adapter")
     except ModuleNotFoundError as exc:
         if exc.name in (f"services.{name}", f"services.{name}.adapter"):
-            raise SystemExit(f"service {name!r} is not built yet (no services/{name}/adapter.py)") from None
+            raise UserError(f"service {name!r} is not built yet (no services/{name}/adapter.py)") from None
         raise
     return _check_adapter(module, f"services/{name}/adapter.py")
 
@@ -50,7 +58,7 @@ def load_adapter(name: str) -> ModuleType:
 def _check_adapter(module: ModuleType, where: str) -> ModuleType:
     for attr in ("Settings", "start"):
         if not hasattr(module, attr):
-            raise SystemExit(f"{where} has no {attr}")
+            raise UserError(f"{where} has no {attr}: it is not a service adapter")
     return module
 
 

@@ -137,7 +137,7 @@ def test_config_check_names_an_unknown_service_and_a_map_that_is_not_there(tmp_p
     )
     problems, _ = check_manifest(manifest)
     assert problems[0].startswith(
-        f"{manifest}: process cam (kamera): unknown service 'kamera'; services: camera"
+        f"{manifest}: process cam (kamera): unknown service 'kamera': give one of camera"
     )
     assert problems[1] == (
         f"{manifest}: process nav (navigator): setting map_file: cannot read site.map.yaml: No such file or "
@@ -187,3 +187,20 @@ def test_config_check_exits_2_with_lines_and_0_with_a_summary(tmp_path: Path) ->
         intercept_argv("config", "check", "deploy/sim.yaml"), cwd=REPO, capture_output=True, timeout=60
     )
     assert ok.returncode == 0 and ok.stdout.decode() == "deploy/sim.yaml: ok (7 service configs checked)\n"
+
+
+def test_config_check_names_a_run_command_intercept_does_not_have(tmp_path: Path) -> None:
+    manifest = _manifest(
+        tmp_path,
+        [
+            {"name": "router", "run": ["routr", "--listen", "tcp/127.0.0.1:7447"]},
+            {"name": "router2", "run": ["router", "--lisen", "tcp/127.0.0.1:7447"]},
+            {"name": "sim", "run": ["sim", "--world", "paper"]},  # a part's own options are its to check
+        ],
+    )
+    problems, checked = check_manifest(manifest)
+    assert checked == 0 and len(problems) == 2, problems
+    assert problems[0].startswith(
+        f"{manifest}: process router: run: argument COMMAND: invalid choice: 'routr'"
+    )
+    assert problems[1].startswith(f"{manifest}: process router2: run: unrecognized arguments: --lisen")

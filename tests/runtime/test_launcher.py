@@ -13,7 +13,7 @@ import yaml
 
 from services.runtime import Bus, BusConfig
 from services.runtime.launcher import Launcher, Manifest, load_manifest
-from tests.support import REPO, child_env, free_port_number, intercept_argv, wait_for
+from tests.support import REPO, _port_open, child_env, free_port_number, intercept_argv, wait_for
 
 
 def _descendants(pid: int) -> set[int]:
@@ -140,3 +140,102 @@ def test_two_deployments_of_one_manifest_name_keep_their_own_service_configs():
         argv = launcher.children[0].argv
         config = Path(argv[argv.index("--config") + 1])
         assert yaml.safe_load(config.read_text()) == {"db_path": db_path}
+
+
+def test_up_with_one_bad_service_config_refuses_within_2_s_naming_file_and_field_and_starts_nothing(tmp_path):
+    port = free_port_number()
+    bad = tmp_path / "relay.yaml"
+    bad.write_text("in_robot: x\nout_robto: y\n", encoding="utf-8")
+    manifest = tmp_path / "manifest.yaml"
+    manifest.write_text(
+        yaml.safe_dump(
+            {
+                "name": "test-refuse",
+                "bus": {"connect": [f"tcp/127.0.0.1:{port}"]},
+                "processes": [
+                    {"name": "router", "run": ["router", "--listen", f"tcp/127.0.0.1:{port}"]},
+                    {"name": "good", "service": "tests.runtime.relay_adapter", "id": "g1", "config": {}},
+                    {
+                        "name": "bad",
+                        "service": "tests.runtime.relay_adapter",
+                        "id": "b1",
+                        "config_file": str(bad),
+                    },
+                ],
+            }
+        )
+    )
+    t0 = time.monotonic()
+    done = subprocess.run(
+        intercept_argv("up", str(manifest)), cwd=REPO, capture_output=True, text=True, timeout=30
+    )
+    took = time.monotonic() - t0
+    assert done.returncode == 2, done.stderr
+    [line] = done.stderr.splitlines()
+    assert str(bad) in line and "out_robto" in line and "did you mean out_robot" in line, line
+    assert took <= 2.0, f"refused after {took:.2f} s"
+    assert "deployment" not in done.stdout and not _port_open(port), "nothing started"
+
+
+def test_a_service_whose_config_file_is_deleted_under_it_is_marked_failed_once_and_not_restarted(tmp_path):
+    from schemas.messages import Event
+
+    port = free_port_number()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    config = tmp_path / "relay.yaml"
+    config.write_text("in_robot: x\n", encoding="utf-8")
+    manifest = tmp_path / "manifest.yaml"
+    manifest.write_text(
+        yaml.safe_dump(
+            {
+                "name": "test-failed",
+                "bus": {"connect": [endpoint]},
+                "processes": [
+                    {"name": "router", "run": ["router", "--listen", endpoint]},
+                    {
+                        "name": "relay",
+                        "service": "tests.runtime.relay_adapter",
+                        "id": "up1",
+                        "config_file": str(config),
+                    },
+                    {"name": "other", "service": "tests.runtime.relay_adapter", "id": "up2", "config": {}},
+                ],
+            }
+        )
+    )
+    log = open(tmp_path / "up.log", "wb")  # noqa: SIM115 - closed below
+    up = subprocess.Popen(intercept_argv("up", str(manifest)), cwd=REPO, stdout=log, stderr=subprocess.STDOUT)
+    events: list[Event] = []
+    try:
+        bus = Bus(BusConfig(zenoh_connect=[endpoint]), open_timeout_s=15)
+        try:
+            bus.subscribe(bus.keys.event("service_failed"), Event, lambda e, _k: events.append(e))
+            for instance in ("up1", "up2"):
+                key = bus.keys.alive("relay", instance)
+                wait_for(lambda key=key: bus.alive(key, 0.5), 20.0, f"relay {instance} to come up", 0.2)
+            pid = _latest_pid(bus)
+            config.unlink()  # a restart would now fail on its settings
+            os.kill(pid, signal.SIGKILL)
+            wait_for(lambda: events, 20.0, "the service_failed event", interval_s=0.2)
+            time.sleep(3.0)  # a restart loop would be back by now (backoff 0.5 s, 1 s, ...)
+            assert len(events) == 1, events
+            event = events[0]
+            assert (event.kind, event.service, event.instance_id, event.severity) == (
+                "service_failed", "relay", "up1", "alarm"
+            )  # fmt: skip
+            assert str(config) in event.text and "cannot read" in event.text, event.text
+            assert not bus.alive(bus.keys.alive("relay", "up1"), 0.5)
+            assert bus.alive(bus.keys.alive("relay", "up2"), 0.5), "the others keep running"
+        finally:
+            bus.close()
+        up.send_signal(signal.SIGINT)
+        up.wait(timeout=10)
+    finally:
+        if up.poll() is None:
+            up.kill()
+        log.close()
+    lines = (tmp_path / "up.log").read_text().splitlines()
+    relay = [line for line in lines if line.split("|")[0].strip() == "relay"]
+    assert sum("restarting (restart #" in line for line in relay) == 1, "\n".join(relay)
+    [failed] = [line for line in relay if "failed:" in line]
+    assert str(config) in failed and "not restarted" in failed
