@@ -161,17 +161,12 @@ class Simulation:
                 robot.motors_enabled = False
 
     def is_free(self, x_m: float, y_m: float, robot_id: str | None = None) -> bool:
-        """Whether a robot body (default radius 0.25 m) fits at (x, y) inside the outline and off all faces."""
-        from schemas.prior_map import points_in_polygon
+        """Whether a robot body (default radius 0.25 m) fits at (x, y) inside the outline and off all faces
+        (the test a world's robot starts pass when it is loaded: `sim.world_check.body_fits`)."""
+        from sim.world_check import body_fits
 
         radius = self.robot(robot_id).model.radius_m if robot_id else 0.25
-        inside = bool(points_in_polygon(np.array([[x_m, y_m]]), np.asarray(self.world.outline))[0])
-        if not inside:
-            return False
-        for solid in self.world.solids:
-            if points_in_polygon(np.array([[x_m, y_m]]), np.asarray(solid.polygon))[0]:
-                return False
-        return self.scene.clearance_m(x_m, y_m) >= radius
+        return body_fits(self.world, self.scene, x_m, y_m, radius) is None
 
     # ---------------------------------------------------------------------------------------- cameras
     def robot_bodies(self) -> list[Any]:

@@ -13,10 +13,10 @@ import math
 from pathlib import Path
 
 import numpy as np
-import yaml
 from pydantic import BaseModel, ConfigDict, Field
 
 from schemas.prior_map import PriorMap, load_prior_map
+from services.runtime.errors import UserError
 
 WORLDS_DIR = Path(__file__).resolve().parent / "worlds"
 
@@ -225,14 +225,23 @@ class World(_Strict):
 
 
 def load_world(name_or_path: str | Path) -> World:
-    """A world by shipped name (`paper`, `office`, `hall`) or by path to any world file."""
+    """A world by shipped name (`paper`, `office`, `hall`) or by path to any world file, checked for types
+    and for meaning (`sim.world_check`). Raises UserError, one line per problem naming the file, the item
+    and the fix."""
+    from services.runtime.settings import read_yaml_mapping
+    from services.runtime.settings_check import load_model_file
+    from sim.world_check import world_problems
+
     path = Path(name_or_path)
     if not path.suffix:
         path = WORLDS_DIR / f"{name_or_path}.yaml"
     if not path.exists():
         known = ", ".join(sorted(p.stem for p in WORLDS_DIR.glob("*.yaml") if ".map" not in p.name))
-        raise FileNotFoundError(f"no world {str(name_or_path)!r} (shipped: {known})")
-    with open(path, encoding="utf-8") as f:
-        data = yaml.safe_load(f)
+        raise UserError(f"no world {str(name_or_path)!r}: give a shipped one ({known}) or a world file")
+    data = read_yaml_mapping(path)
     data["source_path"] = str(path.resolve())
-    return World.model_validate(data)
+    world = load_model_file(path, World, "world field", data)
+    problems = world_problems(world)
+    if problems:
+        raise UserError([f"{path}: {line}" for line in problems])
+    return world

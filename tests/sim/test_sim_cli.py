@@ -8,8 +8,10 @@ import threading
 import time
 
 import cv2
+import pytest
 
 from schemas.messages import TruthPeople, TruthRobot
+from services.runtime.errors import UserError
 from sim import cli
 from sim.bench import simulator as bench
 from sim.world import load_world
@@ -26,7 +28,8 @@ def test_sim_command_serves_each_robot_of_the_world_and_exits_after_duration(cap
 
 
 def test_sim_command_rejects_an_unknown_world():
-    assert cli.main(["--world", "nowhere", "--no-cameras", "--duration", "0.1"]) == 2
+    with pytest.raises(UserError, match="no world 'nowhere'"):
+        cli.main(["--world", "nowhere", "--no-cameras", "--duration", "0.1"])
 
 
 def test_runner_drives_robots_independently_on_their_own_ports():
@@ -98,10 +101,11 @@ def test_bench_reports_render_time_and_lockstep_speedup(capsys):
     assert "peer" in result
 
 
-def test_sim_command_exits_with_an_error_when_a_robot_port_is_taken():
+def test_sim_command_refuses_to_start_when_a_robot_port_is_taken():
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
         taken.listen(1)
         port = taken.getsockname()[1]
         argv = ["--world", "paper", "--port-base", str(port), "--no-cameras", "--duration", "0.5"]
-        assert cli.main(argv) == 1
+        with pytest.raises(UserError, match=f"robot r1: cannot listen on 127.0.0.1:{port}"):
+            cli.main(argv)

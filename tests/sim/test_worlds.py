@@ -5,10 +5,13 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+import yaml
 
 from schemas.prior_map import load_prior_map, points_in_polygon
+from services.runtime.errors import UserError
 from sim.simulation import Simulation
 from sim.world import WORLDS_DIR, CameraSpec, World, load_world
+from sim.world_check import world_problems
 
 SHIPPED = ("paper", "office", "hall")
 
@@ -150,3 +153,131 @@ def test_people_walk_in_free_space(name):
                 x, y = a + f * (b - a)
                 assert sim.scene.clearance_m(x, y) > person.radius_m, (person.name, x, y)
                 assert sim.is_free(x, y), (person.name, x, y)
+
+
+def _broken_world(tmp_path, change) -> str:  # noqa: ANN001 - a function editing the paper world's data
+    """The paper world with `change` applied, as a file; returns its path."""
+    data = yaml.safe_load((WORLDS_DIR / "paper.yaml").read_text(encoding="utf-8"))
+    data["prior_map"] = str(WORLDS_DIR / "paper.map.yaml")
+    change(data)
+    path = tmp_path / "broken.yaml"
+    path.write_text(yaml.safe_dump(data), encoding="utf-8")
+    return str(path)
+
+
+def _problems(path: str) -> list[str]:
+    with pytest.raises(UserError) as refused:
+        load_world(path)
+    assert all(line.startswith(f"{path}: ") for line in refused.value.lines), refused.value.lines
+    return [line.removeprefix(f"{path}: ") for line in refused.value.lines]
+
+
+def _second_robot(data: dict, **fields) -> None:
+    data["robots"].append({**data["robots"][0], "id": "r2", "port": 8102, "start": [4.0, 1.0, 0.0], **fields})
+
+
+@pytest.mark.parametrize(
+    ("change", "expected"),
+    [
+        (
+            lambda d: d["robots"][0].update(start=[2.5, 3.6, 0.0]),
+            "robot r1: start (2.5, 3.6) is inside solid 0 (the one at (2, 3.3)): move it to free floor, at least "
+            "0.25 m from every wall and solid",
+        ),
+        (
+            lambda d: d["robots"][0].update(start=[7.0, 1.0, 0.0]),
+            "robot r1: start (7, 1) is outside the outline",
+        ),
+        (
+            lambda d: d["robots"][0].update(start=[4.2, 2.05, 0.0]),
+            "robot r1: start (4.2, 2.05) is 0.15 m from a wall or solid; the body needs 0.25 m: move it",
+        ),
+        (
+            lambda d: d["robots"][0].update(start=[4.85, 4.0, 0.0]),  # against the partition
+            "robot r1: start (4.85, 4) is 0.21 m from a wall or solid",
+        ),
+        (
+            lambda d: _second_robot(d, start=[1.6, 1.3, 0.0]),
+            "robots r1 and r2: starts 0.20 m apart; their bodies need 0.50 m: move one",
+        ),
+        (
+            lambda d: _second_robot(d, port=8101),
+            "port 8101 is taken by robot r1 and robot r2: give each its own port",
+        ),
+        (
+            lambda d: d["robots"][0].update(port=8180),
+            "port 8180 is taken by robot r1 and the cameras' http_port",
+        ),
+        (lambda d: _second_robot(d, id="r1"), "robot id 'r1' is used 2 times: give each robot its own id"),
+        (
+            lambda d: d["cameras"].append({**d["cameras"][0]}),
+            "camera id 'cam0' is used 2 times: give each camera its own id",
+        ),
+        (
+            lambda d: _second_robot(d, model="p9dx"),
+            "robot r2: model: no robot parameter file for model 'p9dx'",
+        ),
+        (
+            lambda d: d["people"][0].update(path=[[3.0, 1.7], [5.0, 1.7]]),  # through the pillar
+            "person visitor: path segment 0 (3, 1.7) -> (5, 1.7) crosses a wall or solid: move the path at least "
+            "0.22 m (the person's radius) away from walls and solids",
+        ),
+        (
+            lambda d: d["people"][0].update(path=[[3.0, 2.05], [5.0, 2.05]]),  # brushing past it
+            "person visitor: path segment 0 (3, 2.05) -> (5, 2.05) passes 0.15 m from a wall or solid",
+        ),
+        (
+            lambda d: d["people"][0].update(path=[[1.0, 1.0], [3.0, 1.0], [3.0, 4.5]], loop=True),
+            "person visitor: path segment 1 (3, 1) -> (3, 4.5) crosses a wall or solid",  # the table
+        ),
+        (
+            lambda d: d["people"][0].update(path=[[1.0, 4.5], [1.0, 6.0]]),
+            "person visitor: path segment 0 (1, 4.5) -> (1, 6): (1, 6) is outside the outline",
+        ),
+        (
+            lambda d: d["cameras"][0].update(look_at_m=[-3.0, -3.0, 4.0]),
+            "camera cam0 at (0.15, 0.15, 3.4) looking at (-3, -3, 4): sees no floor inside the outline: point it "
+            "at the floor (look_at_m) from inside the walls",
+        ),
+        (
+            lambda d: d["cameras"][0].update(
+                position_m=[-1.0, 2.5, 2.0], look_at_m=[3.0, 2.5, 0.0]
+            ),  # behind the wall
+            "camera cam0 at (-1, 2.5, 2) looking at (3, 2.5, 0): sees no floor inside the outline",
+        ),
+        (
+            lambda d: d.update(prior_map="nowhere.map.yaml"),
+            "prior_map nowhere.map.yaml: no such file beside the world",
+        ),
+    ],
+)
+def test_a_world_that_makes_no_sense_is_refused_at_load_naming_the_item_and_the_fix(
+    tmp_path, change, expected
+):
+    problems = _problems(_broken_world(tmp_path, change))
+    assert len(problems) == 1 and problems[0].startswith(expected), problems
+
+
+def test_a_world_with_wrong_types_or_bad_yaml_is_one_line_per_problem_naming_the_field(tmp_path):
+    problems = _problems(
+        _broken_world(tmp_path, lambda d: (d["robots"][0].update(port="eighty"), d.update(sead=1)))
+    )
+    assert problems == [
+        "world field robots.0.port = 'eighty': Input should be a valid integer, unable to parse string as an integer",
+        "unknown world field sead (did you mean seed?)",
+    ]
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nrobots: [\n", encoding="utf-8")
+    assert _problems(str(bad))[0].startswith("YAML syntax error at line 3")
+
+
+def test_an_unknown_world_name_lists_the_shipped_ones():
+    with pytest.raises(
+        UserError, match=r"no world 'nowhere': give a shipped one \(hall, office, paper\) or a world file"
+    ):
+        load_world("nowhere")
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_worlds_pass_every_check(name):
+    assert world_problems(load_world(name)) == []
