@@ -166,15 +166,24 @@ def test_up_with_one_bad_service_config_refuses_within_2_s_naming_file_and_field
         )
     )
     t0 = time.monotonic()
-    done = subprocess.run(
-        intercept_argv("up", str(manifest)), cwd=REPO, capture_output=True, text=True, timeout=30
+    up = subprocess.Popen(
+        intercept_argv("up", str(manifest)),
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
+    try:
+        stdout, stderr = up.communicate(timeout=10)
+    except subprocess.TimeoutExpired:  # it started: stop what it started before failing
+        _stop(up)
+        raise
     took = time.monotonic() - t0
-    assert done.returncode == 2, done.stderr
-    [line] = done.stderr.splitlines()
+    assert up.returncode == 2, stderr
+    [line] = stderr.splitlines()
     assert str(bad) in line and "out_robto" in line and "did you mean out_robot" in line, line
     assert took <= 2.0, f"refused after {took:.2f} s"
-    assert "deployment" not in done.stdout and not _port_open(port), "nothing started"
+    assert "deployment" not in stdout and not _port_open(port), "nothing started"
 
 
 def test_a_service_whose_config_file_is_deleted_under_it_is_marked_failed_once_and_not_restarted(tmp_path):
@@ -228,14 +237,22 @@ def test_a_service_whose_config_file_is_deleted_under_it_is_marked_failed_once_a
             assert bus.alive(bus.keys.alive("relay", "up2"), 0.5), "the others keep running"
         finally:
             bus.close()
-        up.send_signal(signal.SIGINT)
-        up.wait(timeout=10)
     finally:
-        if up.poll() is None:
-            up.kill()
+        _stop(up)
         log.close()
     lines = (tmp_path / "up.log").read_text().splitlines()
     relay = [line for line in lines if line.split("|")[0].strip() == "relay"]
     assert sum("restarting (restart #" in line for line in relay) == 1, "\n".join(relay)
     [failed] = [line for line in relay if "failed:" in line]
     assert str(config) in failed and "not restarted" in failed
+
+
+def _stop(up: subprocess.Popen) -> None:
+    """Ctrl-C a launcher, so that it stops its processes (each in a session of its own); kill it if it hangs."""
+    if up.poll() is None:
+        up.send_signal(signal.SIGINT)
+        try:
+            up.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            up.kill()
+            up.wait(timeout=5)
