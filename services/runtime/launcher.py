@@ -314,6 +314,8 @@ def settings_problems(spec: ProcessSpec, config_path: str | None, env: dict[str,
         adapter = load_adapter(spec.service or "")
     except UserError as exc:
         return exc.lines
+    except ImportError as exc:  # e.g. an extra removed since the start
+        return [f"cannot import the service: {exc}"]
     path = None if config_path is None else Path(config_path)
     if path is not None and not path.is_absolute():
         path = REPO_DIR / path
