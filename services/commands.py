@@ -64,11 +64,9 @@ def missing_extra(exc: ModuleNotFoundError) -> str | None:
     return EXTRA_OF_MODULE.get((exc.name or "").partition(".")[0])
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = CommandParser(
-        prog="intercept",
-        description="Drive a robot to any pixel of an uncalibrated camera. See README.md.",
-    )
+def _global_parser() -> argparse.ArgumentParser:
+    """The options before the command word, for every command (those whose parts parse their own too)."""
+    p = CommandParser(prog="intercept", add_help=False)
     p.add_argument("--log-level", default="INFO", help="logging level (default INFO)")
     p.add_argument(
         "--insecure",
@@ -80,6 +78,15 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="a user error (bad file, name or value; no router) raises with its traceback instead of one "
         "line (also INTERCEPT_DEBUG=1)",
+    )
+    return p
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = CommandParser(
+        prog="intercept",
+        description="Drive a robot to any pixel of an uncalibrated camera. See README.md.",
+        parents=[_global_parser()],
     )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -210,17 +217,22 @@ def _command_prefix(argv: list[str]) -> str:
 
 
 def _run(argv: list[str]) -> int:
-    from services.runtime.service import configure_logging
-
-    direct = _direct_part(argv)
+    options = _global_options(argv)
+    direct = _direct_part(argv[len(options) :])
     if direct is not None:  # the part parses its own options (and answers its own --help)
-        configure_logging("INFO")
+        _apply_global(_global_parser().parse_args(options))
         return _call_part(*direct)
     args = _parser().parse_args(argv)
+    _apply_global(args)
+    return _COMMANDS[args.command](args)
+
+
+def _apply_global(args: argparse.Namespace) -> None:
+    from services.runtime.service import configure_logging
+
     configure_logging(args.log_level)
     if args.insecure:
         os.environ["INTERCEPT_INSECURE"] = "1"  # children (launcher, services) inherit it
-    return _COMMANDS[args.command](args)
 
 
 def run_problem(argv: list[str]) -> str | None:

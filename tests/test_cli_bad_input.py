@@ -244,17 +244,15 @@ def test_every_command_refuses_bad_input_with_status_2_and_one_line_naming_it(tm
 
 
 @pytest.mark.parametrize("how", ["--debug", "INTERCEPT_DEBUG=1"])
-def test_debug_shows_the_traceback_of_a_user_error(tmp_path: Path, how: str) -> None:
+@pytest.mark.parametrize("command", [["up"], ["sim", "--world"]])  # one the CLI parses, one a part parses
+def test_debug_shows_the_traceback_of_a_user_error(tmp_path: Path, how: str, command: list[str]) -> None:
     missing = str(tmp_path / "missing.yaml")
-    argv = ["--debug", "up", missing] if how == "--debug" else ["up", missing]
-    extra = {"INTERCEPT_DEBUG": "1"} if how != "--debug" else {}
+    argv = [*command, missing]
+    env = {**os.environ, "INTERCEPT_DEBUG": "1"} if how != "--debug" else dict(os.environ)
+    if how == "--debug":
+        argv = ["--debug", *argv]
     proc = subprocess.run(
-        intercept_argv(*argv),
-        cwd=REPO,
-        env={**os.environ, **extra},
-        capture_output=True,
-        text=True,
-        timeout=60,
+        intercept_argv(*argv), cwd=REPO, env=env, capture_output=True, text=True, timeout=60
     )
     assert proc.returncode != 0 and "Traceback" in proc.stderr and "UserError" in proc.stderr
     assert missing in proc.stderr
