@@ -57,7 +57,7 @@ class TableConfig:
     seen_radius_m: float = 0.75  # … is "seen" within this distance (the view reaches there)
     seen_near_n: int = 8  # a learnable answer names where the robot was seen at this many nearest pixels
     error: ErrorConfig = ErrorConfig()  # the table's own error estimate from fresh sightings
-    distrust_m: float = 0.3  # where that estimate exceeds this, no answer is firm (provisional at most)
+    distrust_m: float | None = None  # where that estimate exceeds this, no answer is firm; None: never
 
 
 class Answer(NamedTuple):
@@ -327,6 +327,8 @@ class CameraTable:
     def distrusted(self, u: float, v: float) -> float | None:
         """The error estimate at pixel (u, v) when it exceeds `distrust_m` (fresh sightings contradict the
         table there), else None."""
+        if self.cfg.distrust_m is None:
+            return None
         e = self.error.at(u, v)
         return e if e is not None and e > self.cfg.distrust_m else None
 
@@ -459,7 +461,9 @@ class CameraTable:
         known = np.isfinite(g).all(axis=1)
         q = np.zeros(len(g))
         q[known] = np.clip(1.0 - s[known] / self.cfg.coverage_sigma_bad_m, 0.05, 1.0)
-        q[self.error.at_many(np.column_stack([uu.ravel(), vv.ravel()])) > self.cfg.distrust_m] = 0.0
+        if self.cfg.distrust_m is not None:
+            est = self.error.at_many(np.column_stack([uu.ravel(), vv.ravel()]))
+            q[est > self.cfg.distrust_m] = 0.0
         return cols, rows, q
 
     def memory_bytes(self) -> int:

@@ -7,6 +7,7 @@ from schemas.messages import Detections, LookupReply, LookupRequest, PoseEstimat
 from services.mapstore.core import CoreConfig, MapStore
 from services.mapstore.error_estimate import ErrorConfig, ErrorEstimate
 from services.mapstore.storage import SampleStore
+from services.mapstore.table import TableConfig
 from sim import mapstore_synthetic as synthetic
 
 
@@ -53,7 +54,8 @@ def test_a_right_table_estimates_centimetres_and_a_wrong_one_metres(tmp_path) ->
 
     # Learned from poses 1.5 m off (wrong samples that agree with each other), then seen right: every fresh
     # sighting lies ~1.5 m from what the table says, whether or not the table's gate then turns it away.
-    wrong = MapStore(SampleStore(tmp_path / "wrong.db", synchronous="NORMAL"), CoreConfig())
+    distrusting = CoreConfig(table=TableConfig(distrust_m=0.3))
+    wrong = MapStore(SampleStore(tmp_path / "wrong.db", synchronous="NORMAL"), distrusting)
     _ingest(wrong, _shifted(first, 1.5))
     _ingest(wrong, fresh, refit=False)
     estimate = wrong.coverage("cam0", 1).err_est_m_median
