@@ -95,7 +95,11 @@ def test_replay_into_a_fresh_bus_is_complete_byte_identical_ordered_and_on_time(
         pairs.append((log_by_key[k][i], t))
     log0 = min(log for log, _ in pairs)
     t0 = min(t for _, t in pairs)
-    errors_ms = np.array([abs((t - t0) - (log - log0)) / 1e6 for log, t in pairs])
+    offsets_ms = np.array([((t - t0) - (log - log0)) / 1e6 for log, t in pairs])
+    # Timing is judged after the best constant alignment (the median offset): when the first message alone
+    # reaches the subscriber late (a fresh route: 15-36 ms on the shared machine, with this code and with
+    # fdb5dc6's), measuring from it would shift every other message by that much.
+    errors_ms = np.abs(offsets_ms - np.median(offsets_ms))
     p95 = float(np.percentile(errors_ms, 95))
     print(f"replay timing error: p95 {p95:.2f} ms, max {errors_ms.max():.2f} ms over {len(pairs)} messages")
     assert p95 <= 20.0
