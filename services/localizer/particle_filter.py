@@ -11,6 +11,9 @@
 variants: the AMCL beam mixture (hit / short / max / random) multiplied over beams, systematic (low-variance)
 resampling, augmented-MCL recovery (w_slow / w_fast) instead of the fixed 4 %, a KLD-adaptive particle count.
 Updates gated by distance / angle travelled live one level up, in `localizer.py`.
+
+One algorithm, read top to bottom: `FilterConfig` (every switch documented where it is declared, most of the
+file's length), then the steps in the order above.
 """
 
 from __future__ import annotations

@@ -10,6 +10,7 @@ When n̂ turned by more than `rebuild_angle_rad` the caller rebuilds the bucket 
 
 Memory is fixed per camera: the bucket grid (44 B per bucket), the reservoir (`reservoir_max` samples,
 56 B each) and the fitted grids (< 1 MB). The raw samples beyond the reservoir stay on disk only.
+One camera's table read top to bottom: samples, learning, lookups, coverage.
 """
 
 from __future__ import annotations
